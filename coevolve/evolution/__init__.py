@@ -1,0 +1,1 @@
+"""Evolution: OpenAI-ES over one flat genome, the conditions, evaluation, budget, checkpoints."""
