@@ -1,0 +1,73 @@
+"""`python -m analysis <sweep dir> [...] --out figures`: the paper's statistics, figures, report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from .context import Options
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m analysis",
+        description="Turn sweeps (run directories, see docs/run-directory.md) into the paper's "
+        "figures (PNG + PDF), statistics tables (CSV + Markdown) and report.md.",
+    )
+    p.add_argument("dirs", nargs="+", metavar="SWEEP_DIR",
+                   help="directories searched recursively for runs")
+    p.add_argument("--out", default="figures", help="output directory (default: %(default)s)")
+    p.add_argument("--include-unfinished", action="store_true",
+                   help="also use unfinished and failed runs in statistics and figures")
+    p.add_argument("--resamples", type=int, default=Options.resamples,
+                   help="bootstrap resamples for the final-performance CIs (default: %(default)s)")
+    p.add_argument("--curve-resamples", type=int, default=Options.curve_resamples,
+                   help="bootstrap resamples per grid point of the curves (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=Options.seed,
+                   help="seed of every bootstrap (default: %(default)s)")
+    p.add_argument("--grid-points", type=int, default=Options.grid_points,
+                   help="points of the common step grid per robot (default: %(default)s)")
+    p.add_argument("--grid-step", type=float, default=None,
+                   help="grid spacing in steps (e.g. 1e5); overrides --grid-points")
+    p.add_argument("--alpha", type=float, default=Options.alpha,
+                   help="significance level after Bonferroni (default: %(default)s)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.resamples < 2 or args.curve_resamples < 2:
+        print("analysis: --resamples and --curve-resamples must be at least 2", file=sys.stderr)
+        return 2
+    if args.grid_points < 1 or (args.grid_step is not None and args.grid_step <= 0):
+        print("analysis: --grid-points must be >= 1 and --grid-step > 0", file=sys.stderr)
+        return 2
+    from .pipeline import analyse
+
+    options = Options(
+        include_unfinished=args.include_unfinished, resamples=args.resamples,
+        curve_resamples=args.curve_resamples, seed=args.seed, grid_points=args.grid_points,
+        grid_step=args.grid_step, alpha=args.alpha,
+    )
+    try:
+        ctx, figures, report = analyse(args.dirs, args.out, options)
+    except FileNotFoundError as exc:
+        print(f"analysis: {exc}", file=sys.stderr)
+        return 2
+    runs, sel = ctx.data.runs, ctx.selection
+    print(f"analysis: {len(runs)} runs found, {len(sel.included)} used, "
+          f"{len(sel.excluded)} excluded")
+    for w in sel.warnings + ctx.data.problems:
+        print(f"analysis: warning: {w}", file=sys.stderr)
+    for f in figures:
+        if f.missing:
+            print(f"analysis: {f.title}: not produced ({f.missing})")
+        else:
+            print(f"analysis: {f.title}: " + ", ".join(str(p) for p in f.paths))
+    print(f"analysis: report {report} ({ctx.timings['total_seconds']:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

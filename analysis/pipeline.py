@@ -1,0 +1,123 @@
+"""Sweep directories → Context (statistics) → figures → report: the whole analysis in one call."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import grid as grid_mod
+from . import stats
+from .context import Context, FigureResult, Options
+from .load import Dataset, load, select
+
+
+def grids_for(runs: pd.DataFrame, options: Options) -> dict[str, np.ndarray]:
+    """One grid per robot, ending at the robot's budget (largest `budget.steps` among its runs).
+
+    All conditions of a robot share it, so their curves are compared point by point. Without a
+    recorded budget the grid ends at the furthest step any run of the robot reached.
+    """
+    grids = {}
+    for robot, g in runs.groupby("robot"):
+        end = g["budget_steps"].max()
+        if not np.isfinite(end) or end <= 0:
+            end = g["last_steps"].max()
+        if np.isfinite(end) and end > 0:
+            grids[str(robot)] = grid_mod.make_grid(
+                float(end), options.grid_points, options.grid_step
+            )
+    return grids
+
+
+def compute(data: Dataset, options: Options | None = None) -> Context:
+    """All statistics of the selected runs (no files written)."""
+    options = options or Options()
+    t0 = time.perf_counter()
+    sel = select(data, options.include_unfinished)
+    ids = set(sel.included["run_id"])
+    grids = grids_for(sel.included, options)
+
+    gens = data.generations[data.generations["run_id"].isin(ids)]
+    aligned = grid_mod.align(gens, grids, "best_post_eval")
+    curves = stats.curve_stats(
+        aligned, grids, n_resamples=options.curve_resamples, seed=options.seed,
+        confidence=options.confidence,
+    )
+
+    var = data.variation[data.variation["run_id"].isin(ids)]
+    parts = []
+    for kind in ("control", "body"):
+        col = f"{kind}_variation"
+        if col not in var.columns:
+            continue
+        a = grid_mod.align(var, grids, col, how="bin_mean")
+        if kind == "body":  # body genes never change outside co-evolution: nothing to plot
+            a = a[a["condition"] == "coevolving"]
+        c = stats.curve_stats(
+            a, grids, n_resamples=options.curve_resamples, seed=options.seed,
+            confidence=options.confidence, purpose=f"variation-{kind}",
+        )
+        parts.append(c.assign(kind=kind))
+    variation_curves = (
+        pd.concat(parts, ignore_index=True)
+        if parts
+        else pd.DataFrame(columns=[*curves.columns, "kind"])
+    )
+    t1 = time.perf_counter()
+
+    final = stats.final_values(sel.included)
+    groups = stats.summarise_groups(
+        final, n_resamples=options.resamples, seed=options.seed, confidence=options.confidence
+    )
+    comparisons = stats.compare_groups(final, alpha=options.alpha)
+    t2 = time.perf_counter()
+    return Context(
+        data=data, selection=sel, options=options, grids=grids, curves=curves,
+        variation_curves=variation_curves, final=final, groups=groups, comparisons=comparisons,
+        timings={"curves_seconds": t1 - t0, "final_stats_seconds": t2 - t1},
+    )
+
+
+def draw_figures(ctx: Context, out: Path) -> list[FigureResult]:
+    """Run every registered figure generator; a generator that crashes is reported, not fatal."""
+    from .figures import FIGURES
+
+    results = []
+    for fn in FIGURES:
+        try:
+            results.append(fn(ctx, out))
+        except Exception as exc:  # noqa: BLE001 - one broken figure must not lose the report
+            name = getattr(fn, "__name__", repr(fn))
+            print(f"analysis: figure generator {name} failed: {exc!r}", file=sys.stderr)
+            results.append(FigureResult(key=name, title=name, missing=f"generator failed: {exc!r}"))
+    return results
+
+
+def analyse(
+    dirs: Iterable[str | Path], out: str | Path = "figures", options: Options | None = None
+) -> tuple[Context, list[FigureResult], Path]:
+    """Load `dirs`, compute everything, write figures, tables and `report.md` into `out`."""
+    from .report import write_report
+
+    options = options or Options()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    data = load(dirs)
+    t1 = time.perf_counter()
+    ctx = compute(data, options)
+    t2 = time.perf_counter()
+    figures = draw_figures(ctx, out)
+    t3 = time.perf_counter()
+    report = write_report(ctx, figures, out)
+    t4 = time.perf_counter()
+    ctx.timings.update(
+        load_seconds=t1 - t0, stats_seconds=t2 - t1, figures_seconds=t3 - t2,
+        report_seconds=t4 - t3, total_seconds=t4 - t0,
+    )
+    return ctx, figures, report
