@@ -22,7 +22,7 @@ class Options:
 
     include_unfinished: bool = False
     resamples: int = 10_000  # final-performance CIs
-    curve_resamples: int = 2_000  # per grid point of the curves (vectorised over the grid)
+    curve_resamples: int = 10_000  # per grid point of the curves (vectorised over the grid)
     seed: int = 0
     grid_points: int = 100
     grid_step: float | None = None

@@ -1,0 +1,507 @@
+"""analysis/: loading, step grid, statistics, figures and report, on synthetic run directories."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from analysis import figures as figmod
+from analysis import grid, load, stats
+from analysis.__main__ import main
+from analysis.context import FigureResult, Options
+from analysis.pipeline import analyse, compute
+from analysis.synthetic import write_run, write_sweep
+
+FAST = Options(resamples=500, curve_resamples=200, grid_points=20)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# --------------------------------------------------------------------------- bootstrap CI
+
+
+def test_ci_coverage_is_close_to_nominal_90_percent():
+    # 400 independent samples of n = 20 from N(5, 2); one vectorised call, one column per draw
+    rng = np.random.default_rng(12345)
+    x = rng.normal(5.0, 2.0, size=(20, 400))
+    ci = stats.bootstrap_mean_ci(x, n_resamples=1000, rng=7)
+    covered = (ci.low <= 5.0) & (ci.high >= 5.0)
+    assert set(ci.method) == {"BCa"}
+    assert 0.85 <= covered.mean() <= 0.95
+    np.testing.assert_allclose(ci.mean, x.mean(axis=0))
+    assert np.all(ci.low < ci.mean) and np.all(ci.mean < ci.high)
+
+
+def test_ci_equals_scipy_bca_on_one_column():
+    x = np.random.default_rng(0).gamma(2.0, 3.0, size=15)
+    ours = stats.bootstrap_mean_ci(x, n_resamples=999, rng=np.random.default_rng(42))
+    ref = sps.bootstrap(
+        (x,), np.mean, n_resamples=999, confidence_level=0.9, method="BCa",
+        rng=np.random.default_rng(42),
+    ).confidence_interval
+    assert ours.method[0] == "BCa"
+    np.testing.assert_allclose([ours.low[0], ours.high[0]], [ref.low, ref.high], rtol=1e-12)
+
+
+def test_ci_degenerate_columns():
+    x = np.full((6, 4), np.nan)
+    x[:, 0] = 3.5  # all equal: the CI is the value itself
+    x[0, 1] = 7.0  # one value: mean, no CI
+    # column 2: no value at all
+    x[:4, 3] = [1.0, 2.0, 4.0, 8.0]  # missing rows are ignored, not zeros
+    ci = stats.bootstrap_mean_ci(x, n_resamples=300, rng=0)
+    assert list(ci.n) == [6, 1, 0, 4]
+    assert (ci.low[0], ci.mean[0], ci.high[0]) == (3.5, 3.5, 3.5) and ci.method[0] == "constant"
+    assert ci.mean[1] == 7.0 and np.isnan(ci.low[1]) and np.isnan(ci.high[1])
+    assert ci.method[1] == "none" and np.isnan(ci.mean[2])
+    assert ci.mean[3] == pytest.approx(3.75) and ci.low[3] < 3.75 < ci.high[3]
+    alone = stats.bootstrap_mean_ci([1.0, 2.0, 4.0, 8.0], n_resamples=300, rng=0)
+    assert (ci.low[3], ci.high[3]) == (alone.low[0], alone.high[0])
+
+
+def test_ci_falls_back_to_percentile_where_bca_is_nan(monkeypatch):
+    real = stats._bootstrap
+    calls = []
+
+    def bca_fails_on_first_column(sub, how, n_resamples, confidence, rng):
+        lo, hi = real(sub, how, n_resamples, confidence, rng)
+        calls.append((how, sub.shape[1]))
+        if how == "BCa":
+            lo[0] = np.nan
+        return lo, hi
+
+    monkeypatch.setattr(stats, "_bootstrap", bca_fails_on_first_column)
+    x = np.random.default_rng(1).normal(size=(10, 3))
+    ci = stats.bootstrap_mean_ci(x, n_resamples=400, rng=0)
+    assert list(ci.method) == ["percentile", "BCa", "BCa"]
+    assert calls == [("BCa", 3), ("percentile", 1)]
+    assert np.isfinite(ci.low).all() and np.all(ci.low < ci.high)
+
+
+def test_bootstrap_is_reproducible_from_the_seed():
+    x = np.random.default_rng(3).normal(size=(8, 5))
+    a = stats.bootstrap_mean_ci(x, n_resamples=300, rng=stats.rng_for(0, "g"))
+    b = stats.bootstrap_mean_ci(x, n_resamples=300, rng=stats.rng_for(0, "g"))
+    c = stats.bootstrap_mean_ci(x, n_resamples=300, rng=stats.rng_for(1, "g"))
+    np.testing.assert_array_equal(a.low, b.low)
+    assert not np.array_equal(a.low, c.low)
+
+
+# --------------------------------------------------------------------------- tests and effect size
+
+
+@pytest.mark.parametrize(
+    "n_a,n_b,ties", [(5, 7, False), (20, 20, False), (20, 20, True), (3, 30, True)]
+)
+def test_mann_whitney_equals_scipy(n_a, n_b, ties):
+    rng = np.random.default_rng(n_a * 100 + n_b)
+    a, b = rng.normal(0.5, 1, n_a), rng.normal(0, 1, n_b)
+    if ties:
+        a, b = np.round(a), np.round(b)
+    ref = sps.mannwhitneyu(a, b, alternative="two-sided")
+    assert stats.mann_whitney(a, b) == (ref.statistic, ref.pvalue)
+    assert np.isnan(stats.mann_whitney(a, [])[1])
+
+
+def test_bonferroni_multiplies_by_family_size_and_caps_at_one():
+    np.testing.assert_array_equal(stats.bonferroni([0.01, 0.02, 0.5]), [0.03, 0.06, 1.0])
+    np.testing.assert_array_equal(stats.bonferroni([0.4], m=3), [1.0])
+    np.testing.assert_allclose(stats.bonferroni([0.004, 0.3], m=2), [0.008, 0.6])
+    assert stats.bonferroni([0.9999, 1.0], m=5).max() == 1.0
+
+
+@pytest.mark.parametrize(
+    "a,b,expected",
+    [
+        ([1, 2, 3], [1, 2, 3], 0.5),
+        ([4, 5], [1, 2], 1.0),
+        ([1, 2], [4, 5], 0.0),
+        ([1, 2, 3], [2], 0.5),  # (0 + 0.5 + 1) / 3
+        ([2, 3], [1, 2], 0.875),  # (1 + 0.5 + 1 + 1) / 4
+        ([1, 1, 1], [1], 0.5),
+        ([3], [1, 2, 3, 4], 0.625),  # (1 + 1 + 0.5 + 0) / 4
+    ],
+)
+def test_a12_hand_computed(a, b, expected):
+    assert stats.a12(a, b) == pytest.approx(expected)
+
+
+def test_a12_is_u_over_mn():
+    rng = np.random.default_rng(5)
+    a, b = np.round(rng.normal(1, 1, 13)), np.round(rng.normal(0, 1, 9))
+    u, _ = stats.mann_whitney(a, b)
+    assert stats.a12(a, b) == pytest.approx(u / (13 * 9))
+
+
+def _final_frame(groups: dict[tuple[str, str], list[float]]) -> pd.DataFrame:
+    rows = [
+        {"run_id": i, "robot": r, "condition": c, "seed": i, "measure": "final_best_post_eval",
+         "value": v}
+        for (r, c), vals in groups.items()
+        for i, v in enumerate(vals)
+    ]
+    return pd.DataFrame(rows)
+
+
+def test_comparison_families_follow_the_paper():
+    rng = np.random.default_rng(0)
+    groups = {
+        ("walker", "fixed"): rng.normal(0, 1, 6).tolist(),
+        ("walker", "coevolving"): rng.normal(2, 1, 6).tolist(),
+        ("walker", "pre_evolved"): rng.normal(0.5, 1, 5).tolist(),
+        ("cheetah", "fixed"): rng.normal(0, 1, 4).tolist(),
+        ("cheetah", "coevolving"): rng.normal(1, 1, 4).tolist(),  # no pre_evolved: 1 comparison
+        ("chain7", "coevolving"): rng.normal(1, 1, 5).tolist(),
+        ("chain7", "pre_evolved"): rng.normal(0, 1, 5).tolist(),
+        ("chain7", "fixed"): rng.normal(0, 1, 5).tolist(),  # not a comparison of the paper
+    }
+    c = stats.compare_groups(_final_frame(groups))
+    made = {(r, a, b): m for r, a, b, m in c[["robot", "a", "b", "family_size"]].itertuples(
+        index=False)}
+    assert made == {
+        ("walker", "coevolving", "fixed"): 3,
+        ("walker", "coevolving", "pre_evolved"): 3,
+        ("walker", "pre_evolved", "fixed"): 3,
+        ("cheetah", "coevolving", "fixed"): 1,
+        ("chain7", "coevolving", "pre_evolved"): 1,
+    }
+    assert list(c["robot"].unique()) == ["walker", "cheetah", "chain7"]
+    for row in c.itertuples():
+        a, b = groups[(row.robot, row.a)], groups[(row.robot, row.b)]
+        ref = sps.mannwhitneyu(a, b, alternative="two-sided")
+        assert (row.U, row.p) == (ref.statistic, ref.pvalue)
+        assert row.p_bonferroni == min(1.0, ref.pvalue * row.family_size)
+        assert stats.a12(a, b) == row.A12
+        assert (row.n_a, row.n_b) == (len(a), len(b))
+
+
+def test_unknown_robot_compares_all_pairs():
+    assert stats.comparisons_for("hopper", ["pre_evolved", "fixed", "coevolving"]) == [
+        ("coevolving", "fixed"), ("pre_evolved", "fixed"), ("pre_evolved", "coevolving")]
+
+
+# --------------------------------------------------------------------------- step grid
+
+
+def test_make_grid():
+    g = grid.make_grid(1e8, 100)
+    assert len(g) == 100 and g[0] == 1e6 and g[-1] == 1e8
+    np.testing.assert_allclose(grid.make_grid(1e6, step=1e5), np.arange(1, 11) * 1e5)
+    with pytest.raises(ValueError):
+        grid.make_grid(0, 10)
+
+
+def test_carry_forward_hand_case():
+    steps, values = [10, 20, 35], [1.0, 2.0, 5.0]
+    out = grid.carry_forward(steps, values, [5, 10, 15, 20, 34, 35, 36, 100])
+    np.testing.assert_array_equal(out, [np.nan, 1, 1, 2, 2, 5, np.nan, np.nan])
+
+
+def test_grid_never_extrapolates_or_invents():
+    rng = np.random.default_rng(0)
+    g = grid.make_grid(1000.0, 50)
+    for _ in range(200):
+        n = rng.integers(1, 40)
+        steps = np.sort(rng.choice(np.arange(1, 1200), size=n, replace=False)).astype(float)
+        values = np.maximum.accumulate(rng.normal(size=n))
+        out = grid.carry_forward(steps, values, g)
+        ok = ~np.isnan(out)
+        assert not np.any(ok & (g > steps[-1])), "value past the run's last step"
+        assert not np.any(ok & (g < steps[0])), "value before the run's first step"
+        assert np.all(ok[(g >= steps[0]) & (g <= steps[-1])])
+        for gi, v in zip(g[ok], out[ok], strict=True):
+            assert v == values[np.flatnonzero(steps <= gi)[-1]]
+        assert set(out[ok]) <= set(values)
+
+
+def test_bin_mean_hand_case():
+    g = np.array([10.0, 20.0, 30.0, 40.0, 50.0])
+    out = grid.bin_mean([5, 10, 12, 18, 35, 41], [1.0, 3.0, 4.0, 6.0, 9.0, 1.0], g)
+    # (0,10]: 1,3 ; (10,20]: 4,6 ; (20,30]: empty inside the span → last before (6) ;
+    # (30,40]: 9 ; 50 is past the last record (41) → missing
+    np.testing.assert_array_equal(out, [2.0, 5.0, 6.0, 9.0, np.nan])
+
+
+def test_curves_of_runs_of_different_length(tmp_path):
+    write_run(tmp_path / "a", robot="walker", condition="fixed", seed=0,
+              steps=[100, 200, 300, 400, 500, 600, 700, 800, 900, 1000],
+              post_eval=[1, 2, 3, 4, 5, 6, 7, 8, 9, 10], budget_steps=1000)
+    write_run(tmp_path / "b", robot="walker", condition="fixed", seed=1, status="running",
+              steps=[150, 300, 450], post_eval=[10, 5, 20], budget_steps=1000)
+    data = load.load([tmp_path])
+    ctx = compute(data, Options(include_unfinished=True, resamples=100, curve_resamples=100,
+                                grid_points=10))
+    c = ctx.curves.set_index("steps")
+    assert list(ctx.grids["walker"]) == [100.0 * i for i in range(1, 11)]
+    assert list(c["n"]) == [1, 2, 2, 2, 1, 1, 1, 1, 1, 1]
+    # run b's best: 10 from step 150 (grid 200, 300, 400), 20 from step 450, which no grid point
+    # at or before its last step (450) sees, so 20 never appears and grid 500 is missing
+    assert c.loc[200, "mean"] == (2 + 10) / 2 and c.loc[400, "mean"] == (4 + 10) / 2
+    assert c.loc[500, "mean"] == 5 and c.loc[1000, "mean"] == 10
+    assert np.isnan(c.loc[100, "ci_low"])  # one run: no CI
+
+
+# --------------------------------------------------------------------------- loading
+
+
+@pytest.fixture
+def mixed_sweep(tmp_path):
+    root = tmp_path / "sweep"
+    write_sweep(root, robots=["walker"], conditions=["fixed", "coevolving"], seeds=range(3),
+                n_generations=30, budget_steps=300_000)
+    write_run(root / "walker" / "fixed" / "seed_3", robot="walker", condition="fixed", seed=3,
+              n_generations=30, budget_steps=300_000, status="failed",
+              error="ValueError: NaN in observation", fraction_done=0.4)
+    write_run(root / "walker" / "fixed" / "seed_4", robot="walker", condition="fixed", seed=4,
+              n_generations=30, budget_steps=300_000, status="running", fraction_done=0.5)
+    write_run(root / "walker" / "coevolving" / "seed_5", robot="walker", condition="coevolving",
+              seed=5, n_generations=30, budget_steps=300_000, status="finished",
+              write_final=False)
+    return root
+
+
+def test_load_statuses_config_columns_and_tidy_frame(mixed_sweep):
+    data = load.load([mixed_sweep])
+    runs = data.runs.set_index(["condition", "seed"])
+    assert len(data.runs) == 9  # multirun.yaml and .hydra are not runs
+    assert runs.loc[("fixed", 3), "status"] == "failed"
+    assert runs.loc[("fixed", 3), "error"] == "ValueError: NaN in observation"
+    assert runs.loc[("fixed", 4), "status"] == "unfinished"
+    assert runs.loc[("coevolving", 5), "status"] == "unfinished"
+    assert "final.json is missing" in runs.loc[("coevolving", 5), "reason"]
+    assert (runs.loc[("fixed", 0), ["status", "n_generations"]] == ["finished", 30]).all()
+    g = data.generations
+    for col in ["robot", "condition", "seed", "generation", "steps", "post_eval",
+                "best_post_eval", "es.sigma", "budget.steps", "condition.name"]:
+        assert col in g.columns, col
+    assert len(g) == 30 * 7 + 12 + 15
+    assert (g["es.sigma"] == 0.02).all() and set(g["robot"]) == {"walker"}
+    assert np.isfinite(data.runs["final_retest"]).sum() == 6
+    one = g[g["run_id"] == runs.loc[("fixed", 0), "run_id"]]
+    assert one["steps"].is_monotonic_increasing and len(one) == 30
+
+
+def test_failed_run_excluded_by_default_and_included_with_flag(mixed_sweep):
+    data = load.load([mixed_sweep])
+    default = compute(data, FAST)
+    assert set(default.selection.excluded["seed"]) == {3, 4, 5}
+    row = default.comparisons.query("measure == 'final_best_post_eval'").iloc[0]
+    assert (row.a, row.b, row.n_a, row.n_b) == ("coevolving", "fixed", 3, 3)
+    assert default.curves.query("condition == 'fixed'")["n"].max() == 3
+
+    flagged = compute(data, Options(**{**FAST.__dict__, "include_unfinished": True}))
+    assert flagged.selection.excluded.empty
+    row = flagged.comparisons.query("measure == 'final_best_post_eval'").iloc[0]
+    assert (row.n_a, row.n_b) == (4, 5)
+    retest = flagged.comparisons.query("measure == 'final_retest'").iloc[0]
+    assert (retest.n_a, retest.n_b) == (3, 3)  # only runs with final.json have a re-test
+    fixed = flagged.curves.query("condition == 'fixed'").sort_values("steps")
+    assert fixed["n"].max() == 5 and fixed["n"].iloc[-1] == 3  # the two stopped runs drop out
+
+
+def test_truncated_last_line_and_resumed_duplicate_generation(tmp_path):
+    run = write_run(tmp_path / "r", steps=[10, 20, 30], post_eval=[1, 2, 3], budget_steps=30)
+    text = (run / "generations.csv").read_text().splitlines()
+    dup = text[2]  # generation 2 written again after a resume
+    (run / "generations.csv").write_text("\n".join([*text, dup]) + "\n4,4")  # partial write
+    data = load.load([tmp_path])
+    g = data.generations
+    assert list(g["generation"]) == [1, 2, 3] and list(g["steps"]) == [10, 20, 30]
+
+
+def test_duplicate_seeds_mixed_versions_and_dirty_are_warned(tmp_path):
+    write_sweep(tmp_path / "a", robots=["walker"], conditions=["fixed"], seeds=[0, 1],
+                n_generations=10)
+    write_sweep(tmp_path / "b", robots=["walker"], conditions=["fixed"], seeds=[1],
+                n_generations=10, commit="feedface", dirty=True)
+    data = load.load([tmp_path / "a", tmp_path / "b", tmp_path / "a" / "walker"])
+    assert len(data.runs) == 3  # the run reached twice is counted once
+    w = load.select(data).warnings
+    assert any("seed 1 appears in 2 runs" in x for x in w)
+    assert any("2 code versions" in x for x in w)
+    assert any("1 of 3 runs were made from a dirty work tree" in x for x in w)
+    clean = load.select(load.load([tmp_path / "a"])).warnings
+    assert clean == []
+
+
+def test_identity_falls_back_to_provenance_and_missing_dir_is_an_error(tmp_path):
+    run = write_run(tmp_path / "x" / "seed_7", robot="cheetah", condition="fixed", seed=7,
+                    n_generations=5)
+    (run / ".hydra" / "config.yaml").unlink()
+    r = load.load([tmp_path]).runs.iloc[0]
+    assert (r["robot"], r["condition"], r["seed"], r["status"]) == ("cheetah", "fixed", 7,
+                                                                      "finished")
+    with pytest.raises(FileNotFoundError):
+        load.load([tmp_path / "nope"])
+
+
+# --------------------------------------------------------------------------- figures and report
+
+
+@pytest.fixture(scope="module")
+def full_analysis(tmp_path_factory):
+    """All four robots with the paper's conditions (5 seeds; 4 for the chains), one failed run."""
+    tmp = tmp_path_factory.mktemp("full")
+    sweep = tmp / "sweep"
+    write_sweep(sweep, robots=["walker", "cheetah"], conditions=["fixed", "coevolving",
+                "pre_evolved"], seeds=range(5), n_generations=40, budget_steps=2_000_000,
+                spread=30.0)
+    write_sweep(sweep / "chains", robots=["chain7", "chain13"],
+                conditions=["coevolving", "pre_evolved"], seeds=range(4), n_generations=40,
+                budget_steps=4_000_000, spread=30.0, seed=1)
+    write_run(sweep / "chains" / "chain13" / "pre_evolved" / "seed_9", robot="chain13",
+              condition="pre_evolved", seed=9, status="failed", error="OSError: disk full",
+              n_generations=40, budget_steps=4_000_000, fraction_done=0.3)
+    out = tmp / "out"
+    captured: dict[str, object] = {}
+    real_save = figmod._save
+
+    def capture(fig, out_dir, key):
+        captured[key] = [
+            (ax, [(line.get_label(), line.get_color()) for line in ax.get_lines()])
+            for ax in fig.axes
+        ]
+        return real_save(fig, out_dir, key)
+
+    figmod._save = capture
+    try:
+        code = main([str(sweep), "--out", str(out), "--resamples", "400",
+                     "--curve-resamples", "200", "--grid-points", "25", "--seed", "3"])
+    finally:
+        figmod._save = real_save
+    assert code == 0
+    return out, captured
+
+
+def test_cli_writes_figures_tables_and_report(full_analysis):
+    out, _ = full_analysis
+    for key in ["figure2", "figure3", "figure4", "figure6"]:
+        for ext in ["png", "pdf"]:
+            assert (out / f"{key}.{ext}").stat().st_size > 1000
+    for name in ["stats.csv", "stats.md", "groups.csv", "curves.csv", "runs.csv", "report.md"]:
+        assert (out / name).exists(), name
+    report = (out / "report.md").read_text()
+    for key in ["figure2", "figure3", "figure4", "figure6"]:
+        assert f"]({key}.png)" in report
+    assert "Missing figures" not in report
+    assert "OSError: disk full" in report  # the failed run and its error are reported
+    assert "90 % bootstrapped CI" in report and "200 resamples per grid point" in report
+
+
+def test_report_sentences_match_the_statistics_table(full_analysis):
+    out, _ = full_analysis
+    table = pd.read_csv(out / "stats.csv")
+    report = (out / "report.md").read_text()
+    assert len(table) == 2 * (3 + 3 + 1 + 1)  # two measures × the paper's comparisons
+    assert set(table["resamples"]) == {400} and set(table["bootstrap_seed"]) == {3}
+    row = table.query("robot == 'walker' and a == 'coevolving' and b == 'fixed' "
+                      "and measure == 'final_best_post_eval'").iloc[0]
+    # levels 1600 vs 1000 with spread 30: every co-evolving run beats every fixed one
+    assert row["A12"] == 1.0 and row["U"] == 25 and row["family_size"] == 3
+    assert row["p"] == pytest.approx(2 / 252)  # exact: 2 of the C(10, 5) orderings are as extreme
+    assert row["p_bonferroni"] == pytest.approx(min(1, 3 * row["p"]))
+    m = re.search(r"co-evolving > fixed on walker: U = 25, p = ([0-9.e-]+), "
+                  r"Bonferroni-corrected p = ([0-9.e-]+) \(× 3; significant at α = 0.05\), "
+                  r"A12 = 1.00, n = 5 \+ 5\.", report)
+    assert m, "no sentence for co-evolving vs fixed on walker"
+    assert float(m.group(1)) == pytest.approx(row["p"], abs=5e-4)
+    assert float(m.group(2)) == pytest.approx(row["p_bonferroni"], abs=5e-4)
+    # a chain is a family of one comparison: p is not multiplied (4 + 4 runs, exact p = 2/70)
+    assert "co-evolving > pre-evolved on chain7: U = 16, p = 0.029, Bonferroni-corrected p = " \
+        "0.029 (× 1; significant at α = 0.05)" in report
+    chain13 = table.query("robot == 'chain13'")
+    assert set(chain13["n_b"]) == {4} and set(chain13["family_size"]) == {1}
+    assert report.count("Bonferroni-corrected p =") == len(table)
+
+
+def test_one_colour_per_condition_and_si_step_axis(full_analysis):
+    _, captured = full_analysis
+    seen: dict[str, set] = {}
+    for panels in captured.values():
+        for _ax, lines in panels:
+            for lab, color in lines:
+                if not lab.startswith("_"):
+                    seen.setdefault(lab, set()).add(tuple(np.round(color, 6)))
+    assert set(seen) == {"fixed", "co-evolving", "pre-evolved"}
+    assert all(len(colors) == 1 for colors in seen.values()), seen
+    assert len({c for colors in seen.values() for c in colors}) == 3
+    ax = captured["figure2"][0][0]
+    assert ax.xaxis.get_major_formatter()(4e7) == "40M"
+    assert ax.get_ylabel() == "best post-evaluation"
+    assert len(captured["figure2"]) == 2 and len(captured["figure3"]) == 4
+
+
+def test_report_says_which_figures_are_missing_and_why(tmp_path):
+    sweep = tmp_path / "sweep"
+    write_sweep(sweep, robots=["walker"], conditions=["fixed", "coevolving"], seeds=range(3),
+                n_generations=20, write_variation=False)
+    for s in range(2):
+        write_run(sweep / "walker" / "pre_evolved" / f"seed_{s}", robot="walker",
+                  condition="pre_evolved", seed=s, status="failed", n_generations=20)
+    ctx, results, report = analyse([sweep], tmp_path / "out", FAST)
+    by_key = {r.key: r for r in results}
+    assert by_key["figure2"].paths and by_key["figure4"].paths
+    assert by_key["figure6"].missing and "chain7 co-evolving: no runs found" in by_key[
+        "figure6"].missing
+    assert by_key["figure3"].missing and "variation.csv" in by_key["figure3"].missing
+    assert not (tmp_path / "out" / "figure6.png").exists()
+    text = report.read_text()
+    assert "Missing figures:" in text
+    assert re.search(r"\*\*Figure 6: .*\*\* is not produced: no data: chain7 co-evolving: no "
+                     r"runs found", text)
+    assert re.search(r"\*\*Figure 3: .*\*\* is not produced: no variation.csv data", text)
+    assert "cheetah fixed: no runs found" in text  # the missing panel of figure 2
+    assert "walker pre-evolved: 2 runs found (2 failed), none included" in text
+
+
+def test_extra_figure_generators_can_register(tmp_path, monkeypatch):
+    write_sweep(tmp_path / "s", robots=["walker"], conditions=["coevolving"], seeds=range(2),
+                n_generations=10)
+    calls = []
+
+    def body_panels(ctx, out):
+        calls.append(len(ctx.selection.included))
+        path = out / "figure5.png"
+        path.write_bytes(b"\x89PNG fake")
+        return FigureResult(key="figure5", title="Figure 5: bodies", caption="Bodies.",
+                            paths=[path])
+
+    def not_yet(ctx, out):
+        return FigureResult(key="figure7", title="Figure 7: chains", missing="not implemented")
+
+    def broken(ctx, out):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(figmod, "FIGURES", list(figmod.FIGURES))
+    for fn in (body_panels, not_yet, broken):
+        figmod.register_figure(fn)
+    _, results, report = analyse([tmp_path / "s"], tmp_path / "out", FAST)
+    text = report.read_text()
+    assert calls == [2]
+    assert "![Figure 5: bodies](figure5.png)" in text and "*Bodies.*" in text
+    assert "**Figure 7: chains** is not produced: not implemented" in text
+    assert "generator failed: RuntimeError('boom')" in text
+    assert [r.key for r in results][-3:] == ["figure5", "figure7", "broken"]
+
+
+def test_python_m_analysis_entry_point(tmp_path):
+    bad = subprocess.run([sys.executable, "-m", "analysis", str(tmp_path / "missing"), "--out",
+                          str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True)
+    assert bad.returncode == 2 and "does not exist" in bad.stderr
+    write_run(tmp_path / "one", n_generations=5)
+    ok = subprocess.run([sys.executable, "-m", "analysis", str(tmp_path / "one"), "--out",
+                         str(tmp_path / "o"), "--resamples", "100", "--curve-resamples", "100"],
+                        cwd=ROOT, capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    assert "1 runs found, 1 used" in ok.stdout
+    assert (tmp_path / "o" / "report.md").exists()
+    runs = pd.read_csv(tmp_path / "o" / "runs.csv")
+    assert runs.loc[0, "status"] == "finished"
+    assert json.loads((tmp_path / "one" / "final.json").read_text())["episodes"] == 10
