@@ -1,0 +1,37 @@
+"""Run every benchmark section and write one flat JSON object of named figures (bench.json)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import platform
+import time
+from pathlib import Path
+
+SECTIONS = ("world_bench", "es_bench", "evolution_bench", "analysis_bench")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke check)")
+    parser.add_argument("--only", nargs="*", choices=SECTIONS, help="run only these sections")
+    parser.add_argument("--out", default="bench.json", type=Path)
+    args = parser.parse_args()
+    figures: dict[str, float | str] = {"machine": platform.platform(), "started": time.ctime()}
+    for name in args.only or SECTIONS:
+        try:
+            module = importlib.import_module(f"bench.{name}")
+        except ModuleNotFoundError as err:
+            if err.name != f"bench.{name}":
+                raise
+            print(f"[{name}] not present, skipped")
+            continue
+        print(f"== {name}")
+        figures.update(module.run(quick=args.quick))
+    args.out.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

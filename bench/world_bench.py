@@ -1,0 +1,99 @@
+"""Simulation speed: our episode loop against the bare PyBullet loop of the same robot.
+
+Both loops start from the same built and perturbed body and apply the same torque sequence; the
+bare loop makes only the torque call and `stepSimulation`. Body rebuild time and the memory growth
+over 5,000 rebuilds are measured too.
+"""
+
+from __future__ import annotations
+
+import resource
+import statistics
+import time
+
+import numpy as np
+import pybullet as pb
+
+from coevolve.body import ROBOTS
+from coevolve.world import Simulator
+
+STEPS_PER_REPEAT = 3000
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def _loop_ratio(sim: Simulator, repeats: int) -> tuple[float, float, float]:
+    """Median over repeats of (our steps/s, bare steps/s) over the same episodes."""
+    rng = np.random.default_rng(0)
+    genes = sim.body.zeros()
+    ours, bare = [], []
+    for rep in range(repeats):
+        t_ours = t_bare = 0.0
+        steps = 0
+        episode = 0
+        while steps < STEPS_PER_REPEAT:
+            seed = (rep, episode)
+            actions = rng.uniform(-1, 1, (sim.settings.max_steps, sim.n_actions))
+            feed = iter(actions)
+            start = sim.reset(genes, seed)
+            t0 = time.perf_counter()
+            result = sim.run(start, lambda _obs, feed=feed: next(feed))
+            t_ours += time.perf_counter() - t0
+            torques = (np.clip(actions[: result.steps], -1, 1) * sim._torque_scale).tolist()
+            start = sim.reset(genes, seed)
+            uid, active, c = start.robot.uid, start.robot.active, sim.client
+            t0 = time.perf_counter()
+            for torque in torques:
+                pb.setJointMotorControlArray(uid, active, pb.TORQUE_CONTROL, forces=torque,
+                                             physicsClientId=c)
+                pb.stepSimulation(physicsClientId=c)
+            t_bare += time.perf_counter() - t0
+            steps += result.steps
+            episode += 1
+        ours.append(steps / t_ours)
+        bare.append(steps / t_bare)
+    o, b = statistics.median(ours), statistics.median(bare)
+    return o, b, statistics.median(x / y for x, y in zip(ours, bare, strict=True))
+
+
+def _rebuild_ms(sim: Simulator, n: int, repeats: int) -> float:
+    rng = np.random.default_rng(1)
+    times = []
+    for _ in range(repeats):
+        genes = rng.normal(0, 0.5, (n, sim.body.n_genes))
+        t0 = time.perf_counter()
+        for g in genes:
+            sim.build(g)
+        times.append((time.perf_counter() - t0) / n * 1e3)
+    return statistics.median(times)
+
+
+def run(quick: bool = False) -> dict[str, float]:
+    repeats = 3 if quick else 7
+    figures: dict[str, float] = {}
+    print(f"{'robot':8} {'ours steps/s':>13} {'bare steps/s':>13} {'ratio':>6} {'rebuild ms':>11}")
+    for robot in ROBOTS:
+        with Simulator(robot) as sim:
+            ours, bare, ratio = _loop_ratio(sim, repeats)
+            rebuild = _rebuild_ms(sim, 50 if quick else 200, repeats)
+        figures |= {f"env_steps_per_s_{robot}": round(ours, 1),
+                    f"bare_steps_per_s_{robot}": round(bare, 1),
+                    f"env_step_ratio_{robot}": round(ratio, 4),
+                    f"rebuild_ms_{robot}": round(rebuild, 3)}
+        print(f"{robot:8} {ours:13.0f} {bare:13.0f} {ratio:6.3f} {rebuild:11.2f}")
+    with Simulator("chain13") as sim:
+        rng = np.random.default_rng(2)
+        for g in rng.normal(0, 0.5, (200, sim.body.n_genes)):
+            sim.build(g)
+        before = _rss_mb()
+        n = 1000 if quick else 5000
+        for g in rng.normal(0, 0.5, (n, sim.body.n_genes)):
+            sim.build(g)
+        growth = _rss_mb() - before
+    figures["rebuild_rss_growth_mb"] = round(growth, 2)
+    figures["rebuild_rss_count"] = n
+    print(f"resident memory growth over {n} chain13 rebuilds: {growth:.2f} MB")
+    return figures

@@ -1,0 +1,326 @@
+"""One episode of one body under one controller: build, observe, act, reward, terminate.
+
+Every episode takes the same path (DESIGN.md §4): reset the whole simulation, apply the world
+parameters, build the plane and the body from its MJCF, disable the default motors, perturb the
+joints. An episode is therefore a pure function of (body genes, controller, episode seed), whichever
+episodes ran before it in the process.
+
+The step loop makes five pybullet calls (torques, step, joint states, link states, contacts) and
+keeps the rest in plain floats and small numpy arrays, because it runs ~1e8 times per run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from coevolve.body import Body, BodyPlan, make_body
+from coevolve.world.settings import WorldSettings
+from coevolve.world.tasks import TASKS, Task
+
+Controller = Callable[[np.ndarray], np.ndarray]
+Seed = int | Sequence[int] | np.random.SeedSequence
+OBS_CLIP = 5.0
+AT_LIMIT = 0.99  # |normalised position| above which a joint counts as at its limit
+
+
+class SimulationError(RuntimeError):
+    """An episode that cannot give a trustworthy return (bad action, NaN state, unloadable body)."""
+
+
+@dataclass
+class EpisodeResult:
+    ret: float
+    steps: int
+    trajectory: list[np.ndarray] = field(default_factory=list)  # observations, when recorded
+
+
+@dataclass
+class _Robot:
+    """Indices of one loaded body, found by name once per build."""
+
+    uid: int
+    plane: int
+    active: list[int]
+    links: list[int]
+    torso: int  # position of the torso link within `links`
+    contact: np.ndarray  # link index per observed contact flag
+    fall: frozenset[int]
+    elements: list[int]  # position within `links` of each contact link (chains' speed penalty)
+    mid: np.ndarray
+    inv_half_range: np.ndarray  # 0 where the range has zero width (locked joint)
+    locked: np.ndarray
+
+
+def motor_torques(actions: list[float], scale: list[float], joint_pos: list[float],
+                  null_torque: bool) -> list[float]:
+    """Torques from actions clipped to [-1, 1]; with `null_torque`, a torque that pushes a joint
+    further into a limit it has already reached (|normalised position| >= 1) is ignored."""
+    torques = []
+    for a, k, u in zip(actions, scale, joint_pos, strict=True):
+        t = (1.0 if a > 1.0 else -1.0 if a < -1.0 else a) * k
+        if null_torque and ((u >= 1.0 and t > 0.0) or (u <= -1.0 and t < 0.0)):
+            t = 0.0
+        torques.append(t)
+    return torques
+
+
+@dataclass(frozen=True)
+class Start:
+    """A built and perturbed body, ready to run."""
+
+    robot: _Robot
+    plan: BodyPlan
+
+
+class Simulator:
+    """A PyBullet DIRECT client that runs episodes of one robot."""
+
+    def __init__(self, robot: str | Body, settings: WorldSettings | None = None,
+                 squash: str = "tanh") -> None:
+        self.body = robot if isinstance(robot, Body) else make_body(robot, squash)
+        self.task: Task = TASKS[self.body.robot]
+        self.settings = settings or WorldSettings()
+        self.client = pb.connect(pb.DIRECT)
+        self._dir = tempfile.mkdtemp(prefix="coevolve-body-")
+        self._path = os.path.join(self._dir, f"{self.body.robot}.xml")
+        coefs = np.asarray(self.task.motor_coefs) * self.task.power
+        self._torque_scale = coefs
+
+    @property
+    def n_obs(self) -> int:
+        return self.task.n_obs
+
+    @property
+    def n_actions(self) -> int:
+        return self.task.n_actions
+
+    def close(self) -> None:
+        if self.client >= 0 and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = -1
+        if os.path.exists(self._path):
+            os.remove(self._path)
+        if os.path.isdir(self._dir):
+            os.rmdir(self._dir)
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):  # at interpreter shutdown pybullet may be gone
+            self.close()
+
+    # ----------------------------------------------------------------------------- building
+    def build(self, genes: np.ndarray | Sequence[float]) -> tuple[_Robot, BodyPlan]:
+        """Reset the world and load the body of `genes` (the one reset path of every episode)."""
+        plan = self.body.plan(genes)
+        c, s = self.client, self.settings
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0, 0, s.gravity, physicsClientId=c)
+        pb.setDefaultContactERP(s.contact_erp, physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=s.timestep, numSolverIterations=s.solver_iterations,
+            numSubSteps=s.substeps, deterministicOverlappingPairs=1, enableFileCaching=0,
+            physicsClientId=c)
+        plane = pb.createMultiBody(
+            0, pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c), physicsClientId=c)
+        pb.changeDynamics(plane, -1, lateralFriction=s.plane_friction,
+                          restitution=s.plane_restitution, physicsClientId=c)
+        with open(self._path, "w") as f:
+            f.write(plan.mjcf)
+        try:
+            uid = pb.loadMJCF(self._path, physicsClientId=c)[0]
+        except pb.error as err:
+            raise SimulationError(f"{self.body.robot}: pybullet could not load the body: {err}") \
+                from err
+        return self._scan(uid, plane), plan
+
+    def _scan(self, uid: int, plane: int) -> _Robot:
+        c = self.client
+        n = pb.getNumJoints(uid, physicsClientId=c)
+        infos = [pb.getJointInfo(uid, j, physicsClientId=c) for j in range(n)]
+        link_of = {info[12].decode(): j for j, info in enumerate(infos)}
+        active = [j for j, info in enumerate(infos)
+                  if not info[1].decode().startswith(("jointfix", "ignore"))]
+        if len(active) != self.task.n_actions:
+            raise SimulationError(
+                f"{self.body.robot}: body has {len(active)} actuated joints, "
+                f"the task expects {self.task.n_actions}")
+        lo = np.array([infos[j][8] for j in active])
+        hi = np.array([infos[j][9] for j in active])
+        width = hi - lo
+        locked = width <= 1e-9
+        inv_half = np.where(locked, 0.0, 2.0 / np.where(locked, 1.0, width))
+        pb.setJointMotorControlArray(
+            uid, list(range(n)), pb.POSITION_CONTROL, targetPositions=[0.0] * n,
+            targetVelocities=[0.0] * n, positionGains=[0.1] * n, velocityGains=[0.1] * n,
+            forces=[0.0] * n, physicsClientId=c)
+        links = list(range(n))
+        return _Robot(
+            uid=uid, plane=plane, active=active, links=links, torso=link_of["torso"],
+            contact=np.array([link_of[name] for name in self.task.contact_links]),
+            fall=frozenset(link_of[name] for name in self.task.fall_links),
+            elements=[link_of[name] for name in self.task.contact_links],
+            mid=(lo + hi) / 2.0, inv_half_range=inv_half, locked=locked)
+
+    # ------------------------------------------------------------------------------ episode
+    def reset(self, genes: np.ndarray | Sequence[float], seed: Seed) -> Start:
+        """Build the body and perturb its joints: the start state of one episode."""
+        robot, plan = self.build(genes)
+        rng = np.random.default_rng(seed if not isinstance(seed, Sequence) else list(seed))
+        q0 = rng.uniform(-self.settings.joint_perturbation, self.settings.joint_perturbation,
+                         len(robot.active))
+        for j, q in zip(robot.active, q0.tolist(), strict=True):
+            pb.resetJointState(robot.uid, j, q, 0.0, physicsClientId=self.client)
+        return Start(robot, plan)
+
+    def episode(self, genes: np.ndarray | Sequence[float], controller: Controller, seed: Seed,
+                max_steps: int | None = None, record: bool = False) -> EpisodeResult:
+        """Run one episode and return its return (sum of per-step rewards) and length."""
+        return self.run(self.reset(genes, seed), controller, max_steps, record)
+
+    def run(self, start: Start, controller: Controller, max_steps: int | None = None,
+            record: bool = False) -> EpisodeResult:
+        """Step the started episode until it ends; the return is the sum of per-step rewards."""
+        r, plan = start.robot, start.plan
+        c, s, task = self.client, self.settings, self.task
+        uid, active, links = r.uid, r.active, r.links
+
+        n_act = len(active)
+        offset = plan.height_offset if s.scale_termination_height else 0.0
+        min_height = -math.inf if task.min_height is None else task.min_height + offset
+        max_pitch = math.inf if task.max_pitch is None else task.max_pitch
+        scale = [float(x) for x in self._torque_scale]
+        dt, target = s.timestep, s.target_x
+        speed_limit, speed_coef = s.joint_speed_limit, s.speed_penalty
+        body_limit = s.body_speed_limit
+        contact_links = [int(x) for x in r.contact]
+        fall = r.fall
+        elements = r.elements if task.body_speed_penalty else []
+        limit_penalty, floor_penalty, energy_coef = (
+            task.limit_penalty, task.floor_penalty, task.energy_coef)
+        energy_from_output = s.energy_from == "output"
+        null_torque = s.null_torque
+        # a locked joint (zero-width range) cannot move: it reads 0, never inf or NaN
+        mid = [float(x) for x in r.mid]
+        inv_half = [float(x) for x in r.inv_half_range]
+        steps_cap = s.max_steps if max_steps is None else min(max_steps, s.max_steps)
+        torso_i, n_links = r.torso, len(links)
+        get_links, get_joints = pb.getLinkStates, pb.getJointStates
+        set_torques, torque_mode = pb.setJointMotorControlArray, pb.TORQUE_CONTROL
+        step, contacts = pb.stepSimulation, pb.getContactPoints
+        atan2, sin, cos, asin, hypot = math.atan2, math.sin, math.cos, math.asin, math.hypot
+
+        flags = [0.0] * len(contact_links)  # previous step's contacts: the observation lags
+        touching: set[int] = set()
+        z0 = potential = 0.0
+        joint_pos = [0.0] * n_act
+        total = 0.0
+        trajectory: list[np.ndarray] = []
+        steps = 0
+        effort: list[float] = []
+        first = True
+        while True:
+            # ---- observe (unclipped values first: penalties need them)
+            # forward kinematics costs nothing extra and gives the state after the last substep
+            # (the cached link transforms lag one substep behind)
+            states = get_links(uid, links, computeLinkVelocity=1, computeForwardKinematics=1,
+                               physicsClientId=c)
+            mx = sum([st[0][0] for st in states]) / n_links
+            my = sum([st[0][1] for st in states]) / n_links
+            torso = states[torso_i]
+            z = torso[0][2]
+            qx, qy, qz, qw = torso[1]
+            vx, vy, vz = torso[6]
+            roll = atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+            sinp = 2.0 * (qw * qy - qz * qx)
+            pitch = asin(1.0 if sinp > 1.0 else -1.0 if sinp < -1.0 else sinp)
+            yaw = atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            angle = atan2(-my, target - mx) - yaw
+            cy, sy = cos(yaw), sin(yaw)
+            if first:
+                z0 = z
+                potential = -hypot(target - mx, my) / dt
+            values = [z - z0, sin(angle), cos(angle), 0.3 * (cy * vx + sy * vy),
+                      0.3 * (cy * vy - sy * vx), 0.3 * vz, roll, pitch]
+            joint_excess = 0.0
+            at_limit = 0
+            for js, m, k in zip(get_joints(uid, active, physicsClientId=c), mid, inv_half,
+                                strict=True):
+                u, w = (js[0] - m) * k, 0.1 * js[1]
+                values.append(u)
+                values.append(w)
+                if w > speed_limit or w < -speed_limit:
+                    joint_excess += abs(w) - speed_limit
+                if u > AT_LIMIT or u < -AT_LIMIT:
+                    at_limit += 1
+            values.extend(flags)
+            clipped = [OBS_CLIP if v > OBS_CLIP else -OBS_CLIP if v < -OBS_CLIP else v
+                       for v in values]
+            obs = np.array(clipped)
+
+            if not first:
+                if not math.isfinite(sum(values)):
+                    raise SimulationError(
+                        f"{self.body.robot}: the simulation produced a non-finite observation "
+                        f"at step {steps}: {obs!r}")
+                # the fall test sees the previous step's contacts, as in the reference
+                alive = not (z < min_height or abs(pitch) > max_pitch
+                             or (fall and not fall.isdisjoint(touching)))
+                touching = {cp[3] for cp in contacts(uid, r.plane, physicsClientId=c)}
+                flags = [1.0 if li in touching else 0.0 for li in contact_links]
+                new_potential = -hypot(target - mx, my) / dt
+                reward = new_potential - potential  # progress toward the target, m/s
+                potential = new_potential
+                joint_excess /= 10.0
+                reward -= speed_coef * joint_excess * joint_excess + limit_penalty * at_limit
+                if elements:
+                    body_excess = 0.0
+                    for e in elements:
+                        ex, ey, ez = states[e][6]
+                        speed = math.sqrt(ex * ex + ey * ey + ez * ez)
+                        if speed > body_limit:
+                            body_excess += speed - body_limit
+                    body_excess /= 10.0
+                    reward -= floor_penalty * sum(flags)  # this step's contacts
+                    reward -= speed_coef * body_excess * body_excess
+                    reward -= energy_coef * sum(effort)
+                total += reward
+                if not alive or steps >= steps_cap:
+                    break
+            first = False
+            if record:
+                trajectory.append(obs.copy())
+
+            # ---- act
+            joint_pos = clipped[8:8 + 2 * n_act:2]
+            action = controller(obs)
+            out = action.tolist() if isinstance(action, np.ndarray) else list(action)
+            if len(out) != n_act or not math.isfinite(sum(out)):
+                raise SimulationError(
+                    f"{self.body.robot}: controller returned {action!r} at step {steps}; "
+                    f"expected {n_act} finite values")
+            torque = motor_torques(out, scale, joint_pos, null_torque)
+            if elements:
+                effort = ([abs(a) * k for a, k in zip(out, scale, strict=True)]
+                          if energy_from_output else [abs(t) for t in torque])
+            set_torques(uid, active, torque_mode, forces=torque, physicsClientId=c)
+            step(physicsClientId=c)
+            steps += 1
+
+        if not math.isfinite(total):
+            raise SimulationError(f"{self.body.robot}: the episode return is {total}")
+        if record:
+            trajectory.append(obs.copy())
+        return EpisodeResult(total, steps, trajectory)

@@ -1,0 +1,184 @@
+"""The world: observation layout, termination, penalties, determinism and the single reset path."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from coevolve.body import ROBOTS, make_body
+from coevolve.world import SimulationError, Simulator, WorldSettings
+from coevolve.world.episode import motor_torques
+
+SIZES = {"walker": (22, 6), "cheetah": (26, 6), "chain7": (27, 6), "chain13": (45, 12)}
+
+
+def zero(n: int):
+    return lambda _obs: np.zeros(n)
+
+
+def random_linear(sim: Simulator, seed: int = 0, scale: float = 0.5):
+    w = np.random.default_rng(seed).normal(0, scale, (sim.n_actions, sim.n_obs))
+    return lambda obs: np.tanh(w @ obs)
+
+
+@pytest.fixture(scope="module")
+def sims():
+    made = {robot: Simulator(robot) for robot in ROBOTS}
+    yield made
+    for sim in made.values():
+        sim.close()
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_observation_and_action_sizes(robot, sims):
+    sim = sims[robot]
+    seen = []
+
+    def controller(obs):
+        seen.append(obs.copy())
+        return np.zeros(sim.n_actions)
+
+    sim.episode(sim.body.zeros(), controller, seed=0, max_steps=5)
+    assert (sim.n_obs, sim.n_actions) == SIZES[robot]
+    assert all(o.shape == (SIZES[robot][0],) for o in seen)
+    assert np.all(np.abs(np.array(seen)) <= 5.0)
+    assert seen[0][0] == 0.0  # torso height change is zero at reset
+
+
+def test_zero_torque_walker_falls_and_terminates(sims):
+    result = sims["walker"].episode(np.zeros(14), zero(6), seed=0)
+    assert 10 < result.steps < 200
+
+
+def test_cheetah_random_policy_terminates_early(sims):
+    sim = sims["cheetah"]
+    lengths = [sim.episode(np.zeros(34), random_linear(sim, s, 2.0), seed=s).steps
+               for s in range(5)]
+    assert max(lengths) < 1000
+
+
+@pytest.mark.parametrize("robot", ["chain7", "chain13"])
+def test_chain_runs_the_full_episode_and_pays_per_element_on_the_floor(robot):
+    # without the speed penalty (the locked joints snap back from their initial perturbation,
+    # whipping the chain's ends), a chain lying on the floor pays 0.1 per element per step
+    with Simulator(robot, WorldSettings(speed_penalty=0.0)) as sim:
+        result = sim.episode(sim.body.zeros(), zero(sim.n_actions), seed=0)
+    assert result.steps == 1000
+    elements = len(sim.task.contact_links)
+    assert result.ret == pytest.approx(-0.1 * elements * 1000, rel=0.05)
+
+
+def test_chain_energy_penalty_per_newton_metre(sims):
+    sim = sims["chain7"]
+    rest = sim.episode(sim.body.zeros(), zero(6), seed=0)
+    push = sim.episode(sim.body.zeros(), lambda _o: np.full(6, 0.5), seed=0)
+    # joints are locked at generation 0, so pushing them only costs 0.001 * 6 * 0.5 * 90 per step
+    assert rest.ret - push.ret == pytest.approx(0.001 * 6 * 0.5 * 90 * 1000, rel=0.02)
+
+
+def test_locked_chain_joints_read_zero_not_inf_or_nan(sims):
+    sim = sims["chain13"]
+    result = sim.episode(sim.body.zeros(), random_linear(sim), seed=3, max_steps=50, record=True)
+    obs = np.array(result.trajectory)
+    assert np.isfinite(obs).all()
+    assert np.all(obs[:, 8:8 + 24:2] == 0.0)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_same_genes_and_seed_give_the_same_trajectory_whatever_ran_before(robot, sims):
+    sim = sims[robot]
+    genes = np.random.default_rng(1).normal(0, 0.3, sim.body.n_genes)
+    first = sim.episode(genes, random_linear(sim), seed=(7, 1), max_steps=300, record=True)
+    other = Simulator("cheetah" if robot != "cheetah" else "walker")
+    for s in range(3):  # other bodies, other episodes, another client in the same process
+        sim.episode(np.random.default_rng(s).normal(0, 1, sim.body.n_genes), random_linear(sim, s),
+                    seed=s)
+        other.episode(np.zeros(other.body.n_genes), random_linear(other, s), seed=s)
+    other.close()
+    again = sim.episode(genes, random_linear(sim), seed=(7, 1), max_steps=300, record=True)
+    assert again.ret == first.ret and again.steps == first.steps
+    assert np.array_equal(np.array(again.trajectory), np.array(first.trajectory))
+    different = sim.episode(genes, random_linear(sim), seed=(7, 2), max_steps=300)
+    assert different.ret != first.ret
+
+
+def test_rewriting_the_body_file_never_loads_a_stale_body(sims):
+    sim = sims["walker"]
+    body = sim.body
+    tall = body.zeros()
+    tall[body.gene_names.index("thigh_length")] = 3.0
+    for genes, expected in ((body.zeros(), 1.25), (tall, 1.25 + 0.09 * math.tanh(3.0)),
+                            (body.zeros(), 1.25)):
+        robot, _ = sim.build(genes)
+        torso = pb.getLinkState(robot.uid, robot.links[robot.torso], computeForwardKinematics=1,
+                                physicsClientId=sim.client)[0][2]
+        assert torso == pytest.approx(expected, abs=1e-6)
+
+
+def test_world_parameters_hold_on_every_reset(sims):
+    sim = sims["walker"]
+    for _ in range(2):
+        sim.build(sim.body.zeros())
+        params = pb.getPhysicsEngineParameters(physicsClientId=sim.client)
+        assert params["numSolverIterations"] == 5
+        assert params["fixedTimeStep"] == pytest.approx(0.0165)
+        assert params["numSubSteps"] == 4
+        assert params["gravityAccelerationZ"] == pytest.approx(-9.8)
+
+
+def test_observation_layout_matches_pybullet_state(sims):
+    sim = sims["walker"]
+    start = sim.reset(sim.body.zeros(), seed=5)
+    robot = start.robot
+    z0 = pb.getLinkState(robot.uid, robot.torso, computeForwardKinematics=1,
+                         physicsClientId=sim.client)[0][2]
+    result = sim.run(start, random_linear(sim, 2, 1.0), max_steps=8, record=True)
+    last = result.trajectory[-1]
+    state = pb.getLinkState(robot.uid, robot.torso, computeLinkVelocity=1,
+                            computeForwardKinematics=1, physicsClientId=sim.client)
+    roll, pitch, _ = pb.getEulerFromQuaternion(state[1])
+    assert last[0] == pytest.approx(state[0][2] - z0, abs=1e-9)
+    assert last[5] == pytest.approx(0.3 * state[6][2], abs=1e-9)
+    assert (last[6], last[7]) == pytest.approx((roll, pitch), abs=1e-9)
+    q = [s[0] for s in pb.getJointStates(robot.uid, robot.active, physicsClientId=sim.client)]
+    limits = [pb.getJointInfo(robot.uid, j, physicsClientId=sim.client)[8:10] for j in robot.active]
+    expected = [2 * (qj - (lo + hi) / 2) / (hi - lo)
+                for qj, (lo, hi) in zip(q, limits, strict=True)]
+    assert last[8:20:2] == pytest.approx(np.clip(expected, -5, 5), abs=1e-9)
+
+
+def test_null_torque_ignores_only_pushes_further_into_a_reached_limit():
+    scale = [100.0, 100.0, 100.0, 100.0]
+    pos = [1.0, -1.0, 0.5, 1.0]
+    assert motor_torques([1, -1, 1, -2], scale, pos, True) == [0.0, 0.0, 100.0, -100.0]
+    assert motor_torques([1, -1, 1, -2], scale, pos, False) == [100.0, -100.0, 100.0, -100.0]
+
+
+def test_walker_feet_share_the_same_power(sims):
+    assert sims["walker"].task.motor_coefs == (100.0, 100.0, 30.0, 100.0, 100.0, 30.0)
+
+
+@pytest.mark.parametrize("action, what", [
+    (np.array([0, 0, np.nan, 0, 0, 0]), "nan"),
+    (np.array([0, np.inf, 0, 0, 0, 0]), "inf"),
+    (np.zeros(5), "expected 6 finite values"),
+])
+def test_bad_actions_stop_with_one_clear_error(action, what, sims):
+    with pytest.raises(SimulationError, match=f"walker: controller returned .*{what}"):
+        sims["walker"].episode(np.zeros(14), lambda _o: action, seed=0)
+
+
+def test_bad_settings_are_named():
+    with pytest.raises(ValueError, match="world.energy_from is 'joules'; allowed: torque, output"):
+        WorldSettings(energy_from="joules")
+
+
+def test_termination_height_grows_with_the_walker():
+    body = make_body("walker")
+    tall = body.zeros()
+    tall[:3] = 5.0
+    assert body.plan(tall).height_offset == pytest.approx(0.2 * math.tanh(5.0))
+    assert body.plan(body.zeros()).height_offset == 0.0
