@@ -68,6 +68,17 @@ def robot_label(robot: str) -> str:
     return ROBOT_LABELS.get(robot, robot)
 
 
+def missing_notes(ctx: Context, robots: list[str], conditions: list[str], what: str) -> list[str]:
+    """'chain7 co-evolving, chain7 pre-evolved: no runs found' — groups sharing a reason merged."""
+    by_reason: dict[str, list[str]] = {}
+    for robot in robots:
+        for c in conditions:
+            reason = ctx.availability(robot, c, what)
+            if reason is not None:
+                by_reason.setdefault(reason, []).append(f"{robot} {label(c)}")
+    return [f"{', '.join(groups)}: {reason}" for reason, groups in by_reason.items()]
+
+
 def _style():
     return plt.rc_context(
         {
@@ -133,12 +144,7 @@ def curve_figure(
 ) -> FigureResult:
     """Panels of mean best post-evaluation ± CI over steps, one per robot that has data."""
     frame = ctx.curves
-    notes = [
-        f"{robot} {label(c)}: {reason}"
-        for robot in robots
-        for c in conditions
-        if (reason := ctx.availability(robot, c)) is not None
-    ]
+    notes = missing_notes(ctx, robots, conditions, "curves")
     panels = [r for r in robots if any(ctx.availability(r, c) is None for c in conditions)]
     result = FigureResult(key=key, title=title, notes=notes)
     if not panels:
@@ -189,12 +195,7 @@ def figure3(ctx: Context, out: Path) -> FigureResult:
     robots = ["walker", "cheetah"]
     rows = [("control", ["fixed", "coevolving"]), ("body", ["coevolving"])]
     vc = ctx.variation_curves
-    notes = [
-        f"{robot} {label(c)}: {reason}"
-        for robot in robots
-        for c in ["fixed", "coevolving"]
-        if (reason := ctx.availability(robot, c, "variation")) is not None
-    ]
+    notes = missing_notes(ctx, robots, ["fixed", "coevolving"], "variation")
     panels = [r for r in robots if (vc["robot"] == r).any()]
     result = FigureResult(key=key, title=title, notes=notes)
     if not panels:

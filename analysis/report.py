@@ -36,7 +36,7 @@ def fmt_steps(steps: float) -> str:
 
 
 def fmt_num(x: object, digits: int = 4) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
+    if x is None or x is pd.NA or (isinstance(x, float) and math.isnan(x)):
         return ""
     if isinstance(x, bool):
         return "yes" if x else "no"
@@ -261,7 +261,12 @@ def write_report(ctx: Context, figures: list[FigureResult], out: Path) -> Path:
     lines += ["## Runs", ""]
     counts = run_counts(ctx)
     if counts.empty:
-        lines += ["**No runs found** under the given directories.", ""]
+        found = len(ctx.data.runs)
+        lines += [
+            f"**No identifiable runs**: {found} run directories found, none with a robot and "
+            "condition (see below)." if found else "**No runs found** under the given directories.",
+            "",
+        ]
     else:
         lines += [md_table(counts), ""]
     if not o.include_unfinished:
@@ -291,8 +296,6 @@ def write_report(ctx: Context, figures: list[FigureResult], out: Path) -> Path:
     lines += _figures_md(ctx, figures, out)
 
     lines += ["## Statistics", ""]
-    if ctx.comparisons.empty:
-        lines += ["No comparison could be made (each needs both groups to have data).", ""]
     for measure, desc in MEASURES.items():
         cm = ctx.comparisons[ctx.comparisons["measure"] == measure]
         if cm.empty:

@@ -448,16 +448,17 @@ def test_report_says_which_figures_are_missing_and_why(tmp_path):
     ctx, results, report = analyse([sweep], tmp_path / "out", FAST)
     by_key = {r.key: r for r in results}
     assert by_key["figure2"].paths and by_key["figure4"].paths
-    assert by_key["figure6"].missing and "chain7 co-evolving: no runs found" in by_key[
-        "figure6"].missing
+    assert by_key["figure6"].missing == ("no data: chain7 co-evolving, chain7 pre-evolved, "
+                                         "chain13 co-evolving, chain13 pre-evolved: no runs found")
     assert by_key["figure3"].missing and "variation.csv" in by_key["figure3"].missing
     assert not (tmp_path / "out" / "figure6.png").exists()
     text = report.read_text()
     assert "Missing figures:" in text
-    assert re.search(r"\*\*Figure 6: .*\*\* is not produced: no data: chain7 co-evolving: no "
-                     r"runs found", text)
+    assert re.search(r"\*\*Figure 6: .*\*\* is not produced: no data: chain7 co-evolving, "
+                     r"chain7 pre-evolved, chain13 co-evolving, chain13 pre-evolved: no runs found",
+                     text)
     assert re.search(r"\*\*Figure 3: .*\*\* is not produced: no variation.csv data", text)
-    assert "cheetah fixed: no runs found" in text  # the missing panel of figure 2
+    assert "cheetah fixed, cheetah co-evolving: no runs found" in text  # figure 2's panel
     assert "walker pre-evolved: 2 runs found (2 failed), none included" in text
 
 
