@@ -20,12 +20,12 @@ from .stats import MEASURES, condition_sort_key, robot_sort_key
 
 
 def fmt_p(p: float) -> str:
-    """p-values: 3 decimals, scientific below 0.001, '1' when capped."""
+    """p-values: 3 decimals, 2 significant digits below 0.01, '1' when capped."""
     if p is None or (isinstance(p, float) and math.isnan(p)):
         return "n/a"
     if p >= 1:
         return "1"
-    return f"{p:.2g}" if p < 0.001 else f"{p:.3f}"
+    return f"{p:.2g}" if p < 0.01 else f"{p:.3f}"
 
 
 def fmt_steps(steps: float) -> str:
