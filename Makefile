@@ -21,5 +21,8 @@ lint:
 bench: ## speed figures; writes bench.json
 	$(PY) -m bench
 
+figures: ## statistics, figures and report.md from sweeps (SWEEPS="dir ..."; default multirun/paper if present, else multirun/demo)
+	$(PY) -m analysis $(or $(SWEEPS),$(wildcard multirun/paper),multirun/demo) --out figures
+
 clean:
 	rm -rf .pytest_cache build *.egg-info

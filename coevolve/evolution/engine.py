@@ -1,0 +1,350 @@
+"""One evolutionary run: OpenAI-ES over the genome, generation by generation, to a step budget.
+
+Per generation (es-network.md §1.2): normaliser statistics, 2B mirrored candidates and the
+centroid (one episode each), the ES update, a post-evaluation of the generation's best (best
+candidate, or the centroid if it scored higher) over fixed episodes, and the best individual so
+far by post-evaluation.
+Every episode counts toward the budget; the run stops at the end of the generation that crosses it
+and re-tests its best individual on fresh episodes.
+
+The engine owns only its checkpoint; everything else it reports to a `Recorder`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from coevolve.body import make_body
+from coevolve.brain import Network, Normaliser
+from coevolve.evolution.es import ESSettings, OpenAIES
+from coevolve.evolution.evaluation import (
+    EpisodeOutcome,
+    EpisodeTask,
+    EvaluationPool,
+    EvaluatorSpec,
+)
+from coevolve.evolution.genome import Genome
+from coevolve.evolution.seeds import CENTROID, Purpose, chance, seed_for
+from coevolve.world import TASKS, WorldSettings
+
+log = logging.getLogger("coevolve")
+CHECKPOINT = "checkpoint.npz"
+
+
+@dataclass(frozen=True)
+class EvolutionSettings:
+    robot: str
+    condition: str
+    seed: int
+    budget_steps: int
+    workers: int = 1
+    es: ESSettings = field(default_factory=ESSettings)
+    hidden: int = 50
+    action_noise: float = 0.01
+    normaliser_fraction: float = 0.01
+    post_eval_episodes: int = 3
+    final_episodes: int = 10
+    variation_every: int = 100_000
+    checkpoint_seconds: float = 60.0
+    squash: str = "tanh"
+    world: WorldSettings = field(default_factory=WorldSettings)
+    source_body: tuple[float, ...] | None = None  # pre_evolved: the frozen body genes
+
+    def __post_init__(self) -> None:
+        if self.budget_steps <= 0:
+            raise ValueError(f"budget.steps is {self.budget_steps}; it must be > 0")
+        if self.workers < 1:
+            raise ValueError(f"evaluation.workers is {self.workers}; it must be >= 1")
+        if self.robot not in TASKS:
+            raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(TASKS)}")
+
+
+@dataclass
+class Individual:
+    brain: np.ndarray
+    body: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    generation: int
+    post_eval: float
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"brain": self.brain, "body_genes": self.body, "norm_mean": self.mean,
+                "norm_std": self.std, "generation": np.array(self.generation),
+                "post_eval": np.array(self.post_eval)}
+
+    @classmethod
+    def from_arrays(cls, a: dict[str, np.ndarray] | np.lib.npyio.NpzFile) -> Individual:
+        return cls(np.array(a["brain"]), np.array(a["body_genes"]), np.array(a["norm_mean"]),
+                   np.array(a["norm_std"]), int(a["generation"]), float(a["post_eval"]))
+
+
+class Recorder(Protocol):
+    """Where a run reports what it does (the run directory's files, in coevolve.records)."""
+
+    def resume(self, generations: int, steps: int) -> None: ...
+    def generation(self, row: dict[str, float | int | str]) -> None: ...
+    def variation(self, row: dict[str, float | int]) -> None: ...
+    def best(self, individual: Individual) -> None: ...
+    def final(self, result: dict[str, object]) -> None: ...
+
+
+@dataclass
+class Timings:
+    """Wall-clock split of the run so far (not part of any result; for benchmarks and logs)."""
+
+    generations: list[float] = field(default_factory=list)
+    es: list[float] = field(default_factory=list)
+    episode_seconds: list[float] = field(default_factory=list)  # summed over the generation
+
+
+class Evolution:
+    """A run that can be stopped at any moment and resumed to the same result."""
+
+    def __init__(self, settings: EvolutionSettings, state_dir: Path, recorder: Recorder) -> None:
+        self.s = settings
+        self.state_dir = Path(state_dir)
+        self.recorder = recorder
+        body = make_body(settings.robot, settings.squash)
+        task = TASKS[settings.robot]
+        self.network = Network(task.n_obs, task.n_actions, settings.hidden)
+        source = None if settings.source_body is None else np.array(settings.source_body)
+        self.genome = Genome.make(settings.condition, self.network.n_params, body.n_genes, source)
+        if source is not None:
+            body.check(source)
+        self.timings = Timings()
+
+    # ------------------------------------------------------------------------------- state
+    def _fresh(self) -> None:
+        rng = np.random.default_rng(seed_for(self.s.seed, Purpose.BRAIN_INIT))
+        x0 = self.genome.initial(self.network.init_params(rng))
+        es = self.s.es
+        self.es = OpenAIES(x0, seed=self.s.seed, pairs=es.pairs, sigma=es.sigma,
+                           stepsize=es.stepsize, beta1=es.beta1, beta2=es.beta2,
+                           epsilon=es.epsilon, weight_decay=es.weight_decay, decay=es.decay)
+        self.normaliser = Normaliser(self.network.n_in)
+        self.steps = 0
+        self.best: Individual | None = None
+        mean, std = self.normaliser.stats()
+        brain, body = self.genome.split(x0)
+        self.snapshot = Individual(brain.copy(), body.copy(), mean, std, 0, -math.inf)
+        self.centroid_snapshot = x0.copy()
+        self.next_variation = self.s.variation_every
+        self.wall_offset = 0.0
+        self.finished = False
+
+    def _save(self) -> None:
+        state: dict[str, np.ndarray] = {f"es_{k}": v for k, v in self.es.state_dict().items()}
+        state |= {f"norm_{k}": np.asarray(v) for k, v in self.normaliser.state_dict().items()}
+        state |= {f"snap_{k}": v for k, v in self.snapshot.arrays().items()}
+        if self.best is not None:
+            state |= {f"best_{k}": v for k, v in self.best.arrays().items()}
+        state |= {"steps": np.array(self.steps), "next_variation": np.array(self.next_variation),
+                  "centroid_snapshot": self.centroid_snapshot,
+                  "wall_time": np.array(self.wall_offset + time.monotonic() - self._t0),
+                  "finished": np.array(self.finished)}
+        fd, tmp = tempfile.mkstemp(dir=self.state_dir, prefix=".checkpoint-", suffix=".npz")
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **state)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.state_dir / CHECKPOINT)
+        self._last_save = time.monotonic()
+
+    def _load(self, path: Path) -> None:
+        self._fresh()
+        with np.load(path, allow_pickle=False) as z:
+            a = {k: z[k] for k in z.files}
+        self.es.load_state_dict({k[3:]: v for k, v in a.items() if k.startswith("es_")})
+        self.normaliser = Normaliser.from_state(
+            {k[5:]: v for k, v in a.items() if k.startswith("norm_")})
+        self.snapshot = Individual.from_arrays({k[5:]: v for k, v in a.items()
+                                                if k.startswith("snap_")})
+        if "best_brain" in a:
+            self.best = Individual.from_arrays({k[5:]: v for k, v in a.items()
+                                                if k.startswith("best_")})
+        self.steps = int(a["steps"])
+        self.next_variation = int(a["next_variation"])
+        self.centroid_snapshot = a["centroid_snapshot"]
+        self.wall_offset = float(a["wall_time"])
+        self.finished = bool(a["finished"])
+
+    # --------------------------------------------------------------------------------- run
+    def run(self) -> dict[str, object] | None:
+        """Evolve until the budget is spent (or resume to it); return the final re-test."""
+        self._t0 = time.monotonic()
+        checkpoint = self.state_dir / CHECKPOINT
+        if checkpoint.exists():
+            self._load(checkpoint)
+            if self.finished:
+                log.info("run already finished (%d generations, %d steps): nothing to do",
+                         self.es.generation, self.steps)
+                return None
+            log.info("resuming at generation %d, %d steps", self.es.generation, self.steps)
+        else:
+            self._fresh()
+        self.recorder.resume(self.es.generation, self.steps)
+        if self.best is not None:
+            self.recorder.best(self.best)
+        self._last_save = time.monotonic()
+        spec = EvaluatorSpec(self.s.robot, self.s.squash, self.s.world, self.s.hidden,
+                             self.s.action_noise)
+        with EvaluationPool(spec, self.s.workers) as pool:
+            while self.steps < self.s.budget_steps:
+                self._generation(pool)
+                if time.monotonic() - self._last_save >= self.s.checkpoint_seconds:
+                    self._save()
+            self._save()
+            result = self._final(pool)
+        self.finished = True
+        self._save()
+        return result
+
+    def _task(self, x: np.ndarray, mean: np.ndarray, std: np.ndarray,
+              episode: np.random.SeedSequence, noise: np.random.SeedSequence,
+              collect: bool) -> EpisodeTask:
+        brain, body = self.genome.split(x)
+        return EpisodeTask(brain, body, mean, std, episode, noise, collect)
+
+    def _collect(self, g: int, k: int) -> bool:
+        return chance(self.s.seed, Purpose.NORMALISER, g, k) < self.s.normaliser_fraction
+
+    def _post_eval_tasks(self, x: np.ndarray, mean: np.ndarray, std: np.ndarray,
+                         g: int) -> list[EpisodeTask]:
+        # the same episodes every generation, as in the reference (seed + 100000)
+        return [self._task(x, mean, std, seed_for(self.s.seed, Purpose.POST_EVAL, e),
+                           seed_for(self.s.seed, Purpose.POST_EVAL, e, 1),
+                           self._collect(g, -2 - e))
+                for e in range(self.s.post_eval_episodes)]
+
+    def _generation(self, pool: EvaluationPool) -> None:
+        t_start = time.monotonic()
+        seed, g = self.s.seed, self.es.generation
+        t_es = time.perf_counter()
+        mean, std = self.normaliser.stats()
+        candidates = self.es.ask()
+        es_seconds = time.perf_counter() - t_es
+        centroid = self.es.centroid
+        tasks = [self._task(x, mean, std, seed_for(seed, Purpose.EPISODE, g, k),
+                            seed_for(seed, Purpose.ACTION_NOISE, g, k), self._collect(g, k))
+                 for k, x in enumerate(candidates)]
+        tasks.append(self._task(centroid, mean, std, seed_for(seed, Purpose.EPISODE, g, CENTROID),
+                                seed_for(seed, Purpose.ACTION_NOISE, g, CENTROID),
+                                self._collect(g, CENTROID)))
+        outcomes = pool.map(tasks)
+        fitness = np.array([o.ret for o in outcomes[:-1]])
+        centroid_fit = outcomes[-1].ret
+        k_best = len(fitness) - 1 - int(np.argmax(fitness[::-1]))  # ties: the latest index
+        from_centroid = centroid_fit > fitness[k_best]
+        chosen = centroid if from_centroid else candidates[k_best]
+        post = pool.map(self._post_eval_tasks(chosen, mean, std, g))
+        outcomes += post
+        post_eval = float(np.mean([o.ret for o in post]))
+
+        t_es = time.perf_counter()
+        self.es.tell(fitness)
+        for o in outcomes:  # in task order: the sum does not depend on the workers
+            self.normaliser.add(o.obs_sum, o.obs_sumsq, o.obs_count)
+        es_seconds += time.perf_counter() - t_es
+
+        steps = sum(o.steps for o in outcomes)
+        self.steps += steps
+        if self.best is None or post_eval > self.best.post_eval:
+            brain, body = self.genome.split(chosen)
+            self.best = Individual(brain.copy(), body.copy(), mean, std, g + 1, post_eval)
+            self.recorder.best(self.best)
+        self._variation()
+
+        wall = time.monotonic() - t_start
+        theta = self.es.centroid
+        _, body_genes = self.genome.split(theta)
+        row = {
+            "generation": g + 1, "steps": self.steps,
+            "fitness_best": float(fitness.max()), "fitness_mean": float(fitness.mean()),
+            "fitness_centroid": float(centroid_fit), "post_eval": post_eval,
+            "best_post_eval": self.best.post_eval,
+            "post_eval_source": "centroid" if from_centroid else "candidate",
+            "episodes": len(outcomes), "episode_steps_mean": steps / len(outcomes),
+            "weight_size": float(np.abs(theta).mean()),
+            "body_gene_abs_mean": float(np.abs(body_genes).mean()) if body_genes.size else 0.0,
+            "wall_time": self.wall_offset + time.monotonic() - self._t0,
+            "steps_per_second": steps / wall if wall > 0 else 0.0,
+        }
+        self.recorder.generation(row)
+        self.timings.generations.append(wall)
+        self.timings.es.append(es_seconds)
+        self.timings.episode_seconds.append(sum(o.seconds for o in outcomes))
+        eta = (self.s.budget_steps - self.steps) / max(row["steps_per_second"], 1e-9)
+        log.info("gen %d | steps %d/%d (%.0f%%) | best %.2f mean %.2f | post %.2f (best %.2f) "
+                 "| %.0f steps/s | ETA %s", g + 1, self.steps, self.s.budget_steps,
+                 100 * min(1.0, self.steps / self.s.budget_steps), row["fitness_best"],
+                 row["fitness_mean"], post_eval, self.best.post_eval, row["steps_per_second"],
+                 _duration(max(0.0, eta)))
+
+    def _variation(self) -> None:
+        """Every `variation_every` steps: mean |change| of brain and body genes since the last
+        snapshot, for the best individual (the paper's Figure 3) and for the centroid (what the
+        released code measured)."""
+        if self.steps < self.next_variation:
+            return
+        assert self.best is not None
+        best, prev = self.best, self.snapshot
+        centroid = self.es.centroid
+        n = self.genome.n_brain
+        c_prev = self.centroid_snapshot
+        body_now, body_prev = centroid[n:], c_prev[n:]
+        self.recorder.variation({
+            "steps": self.steps,
+            "control_variation": float(np.abs(best.brain - prev.brain).mean()),
+            "body_variation": float(np.abs(best.body - prev.body).mean()),
+            "control_variation_centroid": float(np.abs(centroid[:n] - c_prev[:n]).mean()),
+            "body_variation_centroid": (float(np.abs(body_now - body_prev).mean())
+                                        if body_now.size else 0.0),
+        })
+        self.snapshot = Individual(best.brain.copy(), best.body.copy(), best.mean, best.std,
+                                   best.generation, best.post_eval)
+        self.centroid_snapshot = centroid
+        while self.next_variation <= self.steps:
+            self.next_variation += self.s.variation_every
+
+    def _final(self, pool: EvaluationPool) -> dict[str, object]:
+        """Re-test the best individual on episodes whose seeds evolution never used."""
+        assert self.best is not None
+        b = self.best
+        x = np.concatenate([b.brain, b.body]) if self.genome.evolves_body else b.brain
+        seeds = [seed_for(self.s.seed, Purpose.FINAL_TEST, e) for e in range(self.s.final_episodes)]
+        tasks = [self._task(x, b.mean, b.std, s, seed_for(self.s.seed, Purpose.FINAL_TEST, e, 1),
+                            False) for e, s in enumerate(seeds)]
+        returns = [o.ret for o in pool.map(tasks)]
+        result: dict[str, object] = {
+            "episodes": len(returns), "mean": float(np.mean(returns)),
+            "std": float(np.std(returns)), "returns": returns,
+            "seeds": [list(map(int, s.entropy)) if isinstance(s.entropy, list | tuple)
+                      else [int(s.entropy)] for s in seeds],
+            "best_generation": b.generation, "best_post_eval": b.post_eval,
+            "steps": self.steps, "generations": self.es.generation,
+        }
+        self.recorder.final(result)
+        log.info("finished: %d generations, %d steps; best post-evaluation %.2f; re-test on %d "
+                 "fresh episodes %.2f ± %.2f", self.es.generation, self.steps, b.post_eval,
+                 len(returns), result["mean"], result["std"])
+        return result
+
+
+def _duration(seconds: float) -> str:
+    m, s = divmod(int(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{h}:{m:02d}:{s:02d}"
+
+
+__all__ = ["CHECKPOINT", "EpisodeOutcome", "Evolution", "EvolutionSettings", "Individual",
+           "Recorder", "Timings"]

@@ -1,0 +1,107 @@
+"""The run directory's records (docs/run-directory.md): CSVs flushed row by row, atomic JSON/NPZ.
+
+This is the only writer of the files that `analysis/` reads.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coevolve.body import make_body
+from coevolve.evolution.engine import Individual
+
+GENERATION_COLUMNS = (
+    "generation", "steps", "fitness_best", "fitness_mean", "fitness_centroid", "post_eval",
+    "best_post_eval", "post_eval_source", "episodes", "episode_steps_mean", "weight_size",
+    "body_gene_abs_mean", "wall_time", "steps_per_second",
+)
+WALL_CLOCK_COLUMNS = ("wall_time", "steps_per_second")
+VARIATION_COLUMNS = ("steps", "control_variation", "body_variation",
+                     "control_variation_centroid", "body_variation_centroid")
+
+
+def atomic_write(path: Path, data: bytes | str) -> None:
+    """Write via a temporary file and rename, so a reader never sees half a file."""
+    raw = data.encode() if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-")
+    with os.fdopen(fd, "wb") as f:
+        f.write(raw)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_json(path: Path, obj: Any) -> None:
+    atomic_write(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def _cell(v: object) -> str:
+    return repr(float(v)) if isinstance(v, float | np.floating) else str(v)
+
+
+class _Table:
+    """An append-only CSV whose rows are flushed as they come."""
+
+    def __init__(self, path: Path, columns: tuple[str, ...]) -> None:
+        self.path, self.columns = path, columns
+
+    def keep(self, keep_row) -> None:
+        """Drop the rows a resumed run will write again (and any half-written last line)."""
+        if not self.path.exists():
+            atomic_write(self.path, ",".join(self.columns) + "\n")
+            return
+        lines = self.path.read_text().split("\n")
+        header, rows = lines[0], [line for line in lines[1:] if line]
+        if lines[-1] != "":  # a last line without newline was cut mid-write
+            rows = rows[:-1]
+        names = header.split(",")
+        kept = [r for r in rows if len(r.split(",")) == len(names)
+                and keep_row(dict(zip(names, r.split(","), strict=True)))]
+        atomic_write(self.path, "\n".join([header, *kept]) + "\n")
+
+    def append(self, row: dict[str, object]) -> None:
+        with open(self.path, "a") as f:
+            f.write(",".join(_cell(row[c]) for c in self.columns) + "\n")
+            f.flush()
+
+
+class RunRecorder:
+    """Writes generations.csv, variation.csv, best.npz, best_body.json and final.json."""
+
+    def __init__(self, run_dir: Path, robot: str, squash: str) -> None:
+        self.dir = Path(run_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.body = make_body(robot, squash)
+        self.generations = _Table(self.dir / "generations.csv", GENERATION_COLUMNS)
+        self.variations = _Table(self.dir / "variation.csv", VARIATION_COLUMNS)
+
+    def resume(self, generations: int, steps: int) -> None:
+        self.generations.keep(lambda r: int(r["generation"]) <= generations)
+        self.variations.keep(lambda r: int(r["steps"]) <= steps)
+
+    def generation(self, row: dict[str, object]) -> None:
+        self.generations.append(row)
+
+    def variation(self, row: dict[str, object]) -> None:
+        self.variations.append(row)
+
+    def best(self, individual: Individual) -> None:
+        fd, tmp = tempfile.mkstemp(dir=self.dir, prefix=".best-", suffix=".npz")
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **individual.arrays())
+        os.replace(tmp, self.dir / "best.npz")
+        write_json(self.dir / "best_body.json", {
+            "robot": self.body.robot, "squash": self.body.squash,
+            "generation": individual.generation, "post_eval": individual.post_eval,
+            "genes": individual.body.tolist(),
+            "physical": self.body.physical(individual.body),
+        })
+
+    def final(self, result: dict[str, object]) -> None:
+        write_json(self.dir / "final.json", result)
