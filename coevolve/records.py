@@ -74,10 +74,11 @@ class _Table:
 class RunRecorder:
     """Writes generations.csv, variation.csv, best.npz, best_body.json and final.json."""
 
-    def __init__(self, run_dir: Path, robot: str, squash: str) -> None:
+    def __init__(self, run_dir: Path, robot: str, squash: str,
+                 body_options: dict[str, float] | None = None) -> None:
         self.dir = Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.body = make_body(robot, squash)
+        self.body = make_body(robot, squash, **(body_options or {}))
         self.generations = _Table(self.dir / "generations.csv", GENERATION_COLUMNS)
         self.variations = _Table(self.dir / "variation.csv", VARIATION_COLUMNS)
 

@@ -16,12 +16,15 @@ ROBOTS: tuple[str, ...] = tuple(BODIES)
 
 
 def make_body(robot: str, squash: str = "tanh", **options: float) -> Body:
-    """The body of `robot`, or one clear error listing the robots there are."""
+    """The body of `robot` (options: its variation ranges), or one clear error."""
     try:
         cls = BODIES[robot]
     except KeyError:
         raise ValueError(f"unknown robot {robot!r}; allowed: {', '.join(ROBOTS)}") from None
-    return cls(squash, **options)
+    try:
+        return cls(squash, **options)
+    except TypeError as err:
+        raise ValueError(f"{robot}: bad body options {options}: {err}") from None
 
 
 __all__ = [

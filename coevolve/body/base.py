@@ -25,12 +25,13 @@ class Body(ABC):
     """A robot whose morphology is a fixed-length vector of genes (all zeros = hand-designed)."""
 
     robot: ClassVar[str]
-    genes: ClassVar[tuple[Gene, ...]]
+    genes: tuple[Gene, ...]
 
     def __init__(self, squash: str = "tanh") -> None:
         if squash not in SQUASHES:
             raise ValueError(f"unknown body squash {squash!r}; allowed: {', '.join(SQUASHES)}")
         self.squash = squash
+        self.genes = self.make_genes()
         self._defaults = np.array([g.default for g in self.genes])
         self._deltas = np.array([g.delta for g in self.genes])
 
@@ -83,6 +84,10 @@ class Body(ABC):
 
     def mjcf(self, genes: np.ndarray | list[float]) -> str:
         return self.plan(genes).mjcf
+
+    @abstractmethod
+    def make_genes(self) -> tuple[Gene, ...]:
+        """The robot's genes, in genome order, with this body's variation ranges."""
 
     @abstractmethod
     def build(self, values: dict[str, float]) -> tuple[str, float]:

@@ -25,13 +25,13 @@ DAMPING, STIFFNESS = 3.0, 180.0
 HEAD = [line.replace('contype="1"', 'contype="1" density="1000"') for line in LOCOMOTOR_HEAD]
 
 
-def _segment_genes(name: str) -> tuple[Gene, ...]:
+def _segment_genes(name: str, rate: float, angle: float, limit: float) -> tuple[Gene, ...]:
     return (
-        Gene(f"{name}_limit_a", 0.0, LIMIT, "rad"),
-        Gene(f"{name}_limit_b", 0.0, LIMIT, "rad"),
-        Gene(f"{name}_angle", 0.0, ANGLE, "rad"),
-        relative(f"{name}_length", LENGTH, RATE),
-        relative(f"{name}_radius", RADIUS, RATE),
+        Gene(f"{name}_limit_a", 0.0, limit, "rad"),
+        Gene(f"{name}_limit_b", 0.0, limit, "rad"),
+        Gene(f"{name}_angle", 0.0, angle, "rad"),
+        relative(f"{name}_length", LENGTH, rate),
+        relative(f"{name}_radius", RADIUS, rate),
     )
 
 
@@ -41,11 +41,13 @@ def segment_names(side_segments: int) -> list[str]:
     return [f"bbody{i}" for i in n] + [f"fbody{i}" for i in n]
 
 
-def chain_genes(side_segments: int) -> tuple[Gene, ...]:
+def chain_genes(side_segments: int, rate: float = RATE, angle: float = ANGLE,
+                limit: float = LIMIT) -> tuple[Gene, ...]:
     return (
-        relative("torso_length", LENGTH, RATE),
-        relative("torso_radius", RADIUS, RATE),
-        *(g for name in segment_names(side_segments) for g in _segment_genes(name)),
+        relative("torso_length", LENGTH, rate),
+        relative("torso_radius", RADIUS, rate),
+        *(g for name in segment_names(side_segments)
+          for g in _segment_genes(name, rate, angle, limit)),
     )
 
 
@@ -53,6 +55,14 @@ class Chain(Body):
     """A chain of 2·N + 1 elements; subclasses fix N."""
 
     side_segments: int
+
+    def __init__(self, squash: str = "tanh", change_rate: float = RATE,
+                 angle_range: float = ANGLE, limit_range: float = LIMIT) -> None:
+        self.rate, self.angle_range, self.limit_range = change_rate, angle_range, limit_range
+        super().__init__(squash)
+
+    def make_genes(self) -> tuple[Gene, ...]:
+        return chain_genes(self.side_segments, self.rate, self.angle_range, self.limit_range)
 
     def build(self, v: dict[str, float]) -> tuple[str, float]:
         half = v["torso_length"] / 2.0
@@ -90,10 +100,8 @@ class Chain(Body):
 class Chain7(Chain):
     robot = "chain7"
     side_segments = 3
-    genes = chain_genes(3)
 
 
 class Chain13(Chain):
     robot = "chain13"
     side_segments = 6
-    genes = chain_genes(6)

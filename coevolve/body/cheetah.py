@@ -35,12 +35,13 @@ LIMBS: tuple[tuple[str, tuple[float, float], Point, float, float], ...] = (
 )
 
 
-def _limb_genes(name: str, limits: tuple[float, float], end: Point) -> tuple[Gene, ...]:
+def _limb_genes(name: str, limits: tuple[float, float], end: Point,
+                rate: float) -> tuple[Gene, ...]:
     return (
-        *joint_range(name, *limits, RATE),
-        relative(f"{name}_end_x", end[0], RATE),
-        relative(f"{name}_end_z", end[1], RATE),
-        relative(f"{name}_radius", RADIUS, RATE),
+        *joint_range(name, *limits, rate),
+        relative(f"{name}_end_x", end[0], rate),
+        relative(f"{name}_end_z", end[1], rate),
+        relative(f"{name}_radius", RADIUS, rate),
     )
 
 
@@ -58,13 +59,20 @@ DEFAULT_LEG_SIZE = {side: _leg_size([limb[2] for limb in _side(side)]) for side 
 
 class Cheetah(Body):
     robot = "cheetah"
-    genes = (
-        relative("torso_length", 1.0, RATE),
-        relative("torso_radius", RADIUS, RATE),
-        relative("head_radius", RADIUS, RATE),
-        relative("head_length", HEAD_LENGTH, RATE),
-        *(g for name, limits, end, _, _ in LIMBS for g in _limb_genes(name, limits, end)),
-    )
+
+    def __init__(self, squash: str = "tanh", change_rate: float = RATE) -> None:
+        self.rate = change_rate
+        super().__init__(squash)
+
+    def make_genes(self) -> tuple[Gene, ...]:
+        r = self.rate
+        return (
+            relative("torso_length", 1.0, r),
+            relative("torso_radius", RADIUS, r),
+            relative("head_radius", RADIUS, r),
+            relative("head_length", HEAD_LENGTH, r),
+            *(g for name, limits, end, _, _ in LIMBS for g in _limb_genes(name, limits, end, r)),
+        )
 
     def build(self, v: dict[str, float]) -> tuple[str, float]:
         ends = {name: (v[f"{name}_end_x"], v[f"{name}_end_z"]) for name, *_ in LIMBS}

@@ -6,7 +6,7 @@ All-zero genes rebuild `pybullet_data/mjcf/walker2d.xml`: same structure, number
 from __future__ import annotations
 
 from coevolve.body.base import Body
-from coevolve.body.genes import joint_range, relative
+from coevolve.body.genes import Gene, joint_range, relative
 from coevolve.body.mjcf import capsule, document, hinge, nest, root_joints
 
 RATE = 0.2
@@ -24,23 +24,28 @@ HEAD = [
 
 class Walker(Body):
     robot = "walker"
-    genes = (
-        relative("torso_length", 0.40, RATE),
-        relative("thigh_length", 0.45, RATE),
-        relative("leg_length", 0.50, RATE),
-        relative("foot_length", 0.20, RATE),
-        relative("torso_radius", 0.05, RATE),
-        *joint_range("thigh_joint", -150.0, 0.0, RATE, unit="deg"),
-        relative("thigh_radius", 0.05, RATE),
-        *joint_range("leg_joint", -150.0, 0.0, RATE, unit="deg"),
-        relative("leg_radius", 0.04, RATE),
-        *joint_range("foot_joint", -45.0, 45.0, RATE, unit="deg"),
-        relative("foot_radius", 0.06, RATE),
-    )
 
-    def __init__(self, squash: str = "tanh", start_lift: float = 0.0) -> None:
-        super().__init__(squash)
+    def __init__(self, squash: str = "tanh", change_rate: float = RATE,
+                 start_lift: float = 0.0) -> None:
+        self.rate = change_rate
         self.start_lift = start_lift  # the released code adds 0.1 m when co-evolving only
+        super().__init__(squash)
+
+    def make_genes(self) -> tuple[Gene, ...]:
+        r = self.rate
+        return (
+            relative("torso_length", 0.40, r),
+            relative("thigh_length", 0.45, r),
+            relative("leg_length", 0.50, r),
+            relative("foot_length", 0.20, r),
+            relative("torso_radius", 0.05, r),
+            *joint_range("thigh_joint", -150.0, 0.0, r, unit="deg"),
+            relative("thigh_radius", 0.05, r),
+            *joint_range("leg_joint", -150.0, 0.0, r, unit="deg"),
+            relative("leg_radius", 0.04, r),
+            *joint_range("foot_joint", -45.0, 45.0, r, unit="deg"),
+            relative("foot_radius", 0.06, r),
+        )
 
     def build(self, v: dict[str, float]) -> tuple[str, float]:
         height = v["torso_length"] + v["thigh_length"] + v["leg_length"]

@@ -34,7 +34,7 @@ from coevolve.evolution.evaluation import (
 )
 from coevolve.evolution.genome import Genome
 from coevolve.evolution.seeds import CENTROID, Purpose, chance, seed_for
-from coevolve.world import TASKS, WorldSettings
+from coevolve.world import TASKS, Task, WorldSettings
 
 log = logging.getLogger("coevolve")
 CHECKPOINT = "checkpoint.npz"
@@ -58,6 +58,8 @@ class EvolutionSettings:
     squash: str = "tanh"
     world: WorldSettings = field(default_factory=WorldSettings)
     source_body: tuple[float, ...] | None = None  # pre_evolved: the frozen body genes
+    task: Task | None = None  # None: the robot's default task
+    body_options: tuple[tuple[str, float], ...] = ()  # the body's variation ranges
 
     def __post_init__(self) -> None:
         if self.budget_steps <= 0:
@@ -114,8 +116,8 @@ class Evolution:
         self.s = settings
         self.state_dir = Path(state_dir)
         self.recorder = recorder
-        body = make_body(settings.robot, settings.squash)
-        task = TASKS[settings.robot]
+        body = make_body(settings.robot, settings.squash, **dict(settings.body_options))
+        task = settings.task or TASKS[settings.robot]
         self.network = Network(task.n_obs, task.n_actions, settings.hidden)
         source = None if settings.source_body is None else np.array(settings.source_body)
         self.genome = Genome.make(settings.condition, self.network.n_params, body.n_genes, source)
@@ -197,7 +199,7 @@ class Evolution:
             self.recorder.best(self.best)
         self._last_save = time.monotonic()
         spec = EvaluatorSpec(self.s.robot, self.s.squash, self.s.world, self.s.hidden,
-                             self.s.action_noise)
+                             self.s.action_noise, self.s.task, self.s.body_options)
         with EvaluationPool(spec, self.s.workers) as pool:
             while self.steps < self.s.budget_steps:
                 self._generation(pool)

@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from coevolve.body import make_body
 from coevolve.brain import Network, Policy
-from coevolve.world import Simulator, WorldSettings
+from coevolve.world import Simulator, Task, WorldSettings
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,8 @@ class EvaluatorSpec:
     world: WorldSettings
     hidden: int
     action_noise: float
+    task: Task | None = None  # None: the robot's default task
+    body_options: tuple[tuple[str, float], ...] = ()  # e.g. (("change_rate", 0.2),)
 
 
 class Evaluator:
@@ -55,7 +58,8 @@ class Evaluator:
 
     def __init__(self, spec: EvaluatorSpec) -> None:
         self.spec = spec
-        self.sim = Simulator(spec.robot, spec.world, spec.squash)
+        body = make_body(spec.robot, spec.squash, **dict(spec.body_options))
+        self.sim = Simulator(body, spec.world, task=spec.task)
         self.network = Network(self.sim.n_obs, self.sim.n_actions, spec.hidden)
 
     def __call__(self, task: EpisodeTask) -> EpisodeOutcome:

@@ -84,9 +84,11 @@ class Simulator:
     """A PyBullet DIRECT client that runs episodes of one robot."""
 
     def __init__(self, robot: str | Body, settings: WorldSettings | None = None,
-                 squash: str = "tanh") -> None:
+                 squash: str = "tanh", task: Task | None = None) -> None:
         self.body = robot if isinstance(robot, Body) else make_body(robot, squash)
-        self.task: Task = TASKS[self.body.robot]
+        self.task: Task = task or TASKS[self.body.robot]
+        if self.task.robot != self.body.robot:
+            raise ValueError(f"task of {self.task.robot!r} given for a {self.body.robot} body")
         self.settings = settings or WorldSettings()
         self.client = pb.connect(pb.DIRECT)
         self._dir = tempfile.mkdtemp(prefix="coevolve-body-")

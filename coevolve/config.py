@@ -1,0 +1,222 @@
+"""The config schema: Hydra structured configs, so a typo'd key, a wrong type or an unknown
+choice is refused before anything runs, with Hydra's message naming the key.
+
+Every number the paper or the released code fixes has a key here, with the paper's value as its
+default (docs/fidelity.md says where each comes from).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+ROBOTS = ("walker", "cheetah", "chain7", "chain13")
+CONDITIONS = ("fixed", "coevolving", "pre_evolved")
+
+
+class Squash(Enum):
+    tanh = "tanh"
+    clip = "clip"
+
+
+class Decay(Enum):
+    l1 = "l1"
+    l2 = "l2"
+
+
+class Energy(Enum):
+    torque = "torque"
+    output = "output"
+
+
+@dataclass
+class RobotConfig:
+    name: str = MISSING  # one of ROBOTS (a plain string: it names run directories)
+    change_rate: float = 0.2  # ± fraction of the hand-designed value (chains: 0.5)
+    angle_range: float | None = None  # chains: ± default angle of an element, rad (135°)
+    limit_range: float | None = None  # chains: ± each joint limit, rad (180°)
+    start_lift: float | None = None  # walker: extra start height, m (the code: 0.1 co-evolving)
+    power: float = MISSING
+    motor_coefs: list[float] = MISSING
+    min_height: float | None = None  # torso height below which the episode ends, m
+    max_pitch: float | None = None  # |pitch| above which the episode ends, rad
+    fall_links: list[str] = field(default_factory=list)  # floor contact ends the episode
+    limit_penalty: float = 0.0  # per joint at a limit, per step
+    floor_penalty: float = 0.0  # per element on the floor, per step
+    energy_coef: float = 0.0  # per N·m of summed absolute torque, per step
+
+
+@dataclass
+class ConditionConfig:
+    name: str = MISSING  # one of CONDITIONS
+    source: str | None = None  # pre_evolved: a finished co-evolving run directory
+    # pre_evolved in a sweep: takes <source_sweep>/<robot>/coevolving/seed_<seed>
+    source_sweep: str | None = None
+
+
+@dataclass
+class BudgetConfig:
+    name: str = MISSING
+    steps: int = MISSING  # environment steps, every episode counted
+
+
+@dataclass
+class EvaluationConfig:
+    workers: int = "${coevolve_cores:}"  # type: ignore[assignment]  # default: all cores
+    post_eval_episodes: int = 3
+    final_episodes: int = 10
+
+
+@dataclass
+class ESConfig:
+    pairs: int = 20  # mirrored pairs: 40 candidates per generation
+    sigma: float = 0.02
+    stepsize: float = 0.01  # Adam
+    beta1: float = 0.9
+    beta2: float = 0.999
+    epsilon: float = 1e-8
+    weight_decay: float = 0.005
+    decay: Decay = Decay.l1  # the paper; l2 is what the released code does
+
+
+@dataclass
+class BrainConfig:
+    hidden: int = 50
+    action_noise: float = 0.01
+    normaliser_fraction: float = 0.01  # share of episodes whose observations feed the normaliser
+
+
+@dataclass
+class BodyConfig:
+    squash: Squash = Squash.tanh  # the paper; clip is what the released code does
+
+
+@dataclass
+class WorldConfig:
+    gravity: float = -9.8
+    timestep: float = 0.0165
+    substeps: int = 4
+    solver_iterations: int = 5
+    contact_erp: float = 0.9
+    plane_friction: float = 0.8
+    plane_restitution: float = 0.5
+    max_steps: int = 1000
+    joint_perturbation: float = 0.1
+    target_x: float = 1000.0
+    joint_speed_limit: float = 5.0
+    body_speed_limit: float = 5.0
+    speed_penalty: float = 500.0
+    null_torque: bool = True
+    scale_termination_height: bool = True
+    energy_from: Energy = Energy.torque
+
+
+@dataclass
+class RunConfig:
+    checkpoint_seconds: float = 60.0  # checkpoint once this much time has passed (and at the end)
+    variation_every: int = 100_000  # steps between rows of variation.csv
+
+
+@dataclass
+class Config:
+    robot: RobotConfig = MISSING
+    condition: ConditionConfig = MISSING
+    budget: BudgetConfig = MISSING
+    seed: int = 0
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+    es: ESConfig = field(default_factory=ESConfig)
+    brain: BrainConfig = field(default_factory=BrainConfig)
+    body: BodyConfig = field(default_factory=BodyConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+
+# keys that change how fast a run goes, never what it computes: a run may resume with others
+NON_RESULT_KEYS = ("evaluation.workers", "run.checkpoint_seconds")
+
+
+def available_cores() -> int:
+    """CPUs this job may use: Slurm's allocation, else the affinity mask."""
+    slurm = os.environ.get("SLURM_CPUS_PER_TASK")
+    if slurm and slurm.isdigit():
+        return int(slurm)
+    return len(os.sched_getaffinity(0))
+
+
+def default_workers() -> int:
+    """All the cores this job may use, shared among the jobs a local launcher runs at once
+    (joblib's n_jobs), so a parallel sweep does not oversubscribe the machine."""
+    cores = available_cores()
+    jobs = 1
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        n_jobs = OmegaConf.select(HydraConfig.get(), "launcher.n_jobs", default=1)
+        jobs = cores if n_jobs is None or n_jobs < 1 else int(n_jobs)
+    except ValueError:  # not inside a Hydra job
+        pass
+    return max(1, cores // jobs)
+
+
+def register() -> None:
+    if not OmegaConf.has_resolver("coevolve_cores"):
+        OmegaConf.register_new_resolver("coevolve_cores", default_workers)
+    ConfigStore.instance().store(name="schema", node=Config)
+
+
+class ConfigError(ValueError):
+    """A composed config with a value outside what is allowed."""
+
+
+def validate(cfg: DictConfig) -> None:
+    """Range checks a schema cannot express; one message naming the key and what is allowed."""
+    for key, allowed_names in (("robot.name", ROBOTS), ("condition.name", CONDITIONS)):
+        if OmegaConf.select(cfg, key) not in allowed_names:
+            raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
+                              f"one of {', '.join(allowed_names)}")
+    checks: list[tuple[str, bool, str]] = [
+        ("budget.steps", cfg.budget.steps > 0, "> 0"),
+        ("evaluation.workers", cfg.evaluation.workers >= 1, ">= 1"),
+        ("evaluation.post_eval_episodes", cfg.evaluation.post_eval_episodes >= 1, ">= 1"),
+        ("evaluation.final_episodes", cfg.evaluation.final_episodes >= 1, ">= 1"),
+        ("es.pairs", cfg.es.pairs >= 1, ">= 1"),
+        ("es.sigma", cfg.es.sigma > 0, "> 0"),
+        ("es.stepsize", cfg.es.stepsize > 0, "> 0"),
+        ("brain.hidden", cfg.brain.hidden >= 1, ">= 1"),
+        ("world.max_steps", cfg.world.max_steps >= 1, ">= 1"),
+        ("world.substeps", cfg.world.substeps >= 1, ">= 1"),
+        ("world.timestep", cfg.world.timestep > 0, "> 0"),
+        ("run.variation_every", cfg.run.variation_every >= 1, ">= 1"),
+        ("seed", 0 <= cfg.seed < 2**63, "an integer in [0, 2^63)"),
+    ]
+    for key, ok, allowed in checks:
+        if not ok:
+            raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
+                              f"{allowed}")
+    for key in ("es.sigma", "es.stepsize", "es.weight_decay", "brain.action_noise"):
+        if not math.isfinite(OmegaConf.select(cfg, key)):
+            raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
+                              "finite")
+    n = {"walker": 6, "cheetah": 6, "chain7": 6, "chain13": 12}[cfg.robot.name]
+    if len(cfg.robot.motor_coefs) != n:
+        raise ConfigError(f"robot.motor_coefs has {len(cfg.robot.motor_coefs)} values; "
+                          f"{cfg.robot.name} has {n} motors")
+    if cfg.condition.name == "pre_evolved":
+        if (cfg.condition.source is None) == (cfg.condition.source_sweep is None):
+            raise ConfigError("condition=pre_evolved needs exactly one of condition.source=<a "
+                              "co-evolving run dir> or condition.source_sweep=<a co-evolving "
+                              "sweep dir>")
+    elif cfg.condition.source is not None or cfg.condition.source_sweep is not None:
+        raise ConfigError(f"condition.source is only for condition=pre_evolved, not "
+                          f"{cfg.condition.name}")
+
+
+def plain(cfg: DictConfig) -> dict[str, Any]:
+    """The resolved config as plain Python values (enums as their names)."""
+    return OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)  # type: ignore[return-value]

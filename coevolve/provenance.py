@@ -1,0 +1,178 @@
+"""Provenance: what produced a run (code version, packages, machine, command, config), and a
+review command over run or sweep directories.
+
+    python -m coevolve.provenance <run dir or sweep dir> [...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import functools
+import importlib.metadata
+import json
+import platform
+import socket
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+PACKAGES = ("numpy", "pybullet", "hydra-core", "omegaconf", "scipy", "pandas", "seaborn",
+            "matplotlib", "coevolve")
+
+
+def now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+@functools.cache
+def git_state() -> dict[str, Any]:
+    """The commit and dirty flag of the checkout coevolve is imported from (None outside git)."""
+    root = Path(__file__).resolve().parent.parent
+
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                                 timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
+
+
+def packages() -> dict[str, str | None]:
+    versions: dict[str, str | None] = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def machine() -> dict[str, Any]:
+    return {"platform": platform.platform(), "host": socket.gethostname(),
+            "command": list(getattr(sys, "orig_argv", [sys.executable, *sys.argv]))}
+
+
+def read(run_dir: Path) -> dict[str, Any] | None:
+    path = Path(run_dir) / "provenance.json"
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+
+
+# ----------------------------------------------------------------------------------- review
+def find_runs(paths: list[Path]) -> list[Path]:
+    runs: set[Path] = set()
+    for p in paths:
+        if (p / "provenance.json").exists():
+            runs.add(p.resolve())
+        runs.update(q.parent.resolve() for q in p.rglob("provenance.json"))
+    return sorted(runs)
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out |= _flatten(v, key + ".")
+        else:
+            out[key] = v
+    return out
+
+
+def _last_row(run_dir: Path) -> dict[str, str]:
+    path = run_dir / "generations.csv"
+    if not path.exists():
+        return {}
+    lines = [line for line in path.read_text().splitlines() if line]
+    if len(lines) < 2:
+        return {}
+    header = lines[0].split(",")
+    last = lines[-1].split(",")
+    return dict(zip(header, last, strict=False)) if len(last) == len(header) else {}
+
+
+def review(paths: list[Path]) -> tuple[list[dict[str, Any]], dict[str, list[Any]], list[str]]:
+    """(one row per run, config keys that differ between runs -> values, warnings)."""
+    rows, configs, warnings = [], [], []
+    for run_dir in find_runs(paths):
+        prov = read(run_dir) or {}
+        last = _last_row(run_dir)
+        git = prov.get("git") or {}
+        status = prov.get("status", "unknown")
+        if status == "finished" and not (run_dir / "final.json").exists():
+            status = "finished?"  # said finished but its final re-test is missing
+        rows.append({
+            "run": str(run_dir), "robot": prov.get("robot"), "condition": prov.get("condition"),
+            "seed": prov.get("seed"), "status": status,
+            "steps": int(last["steps"]) if "steps" in last else 0,
+            "budget": prov.get("budget_steps"),
+            "best_post_eval": float(last["best_post_eval"]) if "best_post_eval" in last else None,
+            "commit": (git.get("commit") or "")[:10] or None, "dirty": git.get("dirty"),
+            "error": prov.get("error"),
+        })
+        configs.append(_flatten(prov.get("config") or {}))
+    keys = sorted({k for c in configs for k in c})
+    differing = {k: [c.get(k) for c in configs] for k in keys
+                 if len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1}
+    commits = {r["commit"] for r in rows}
+    if len(commits) > 1:
+        warnings.append(f"runs come from {len(commits)} code versions: "
+                        + ", ".join(sorted(str(c) for c in commits)))
+    dirty = [r["run"] for r in rows if r["dirty"]]
+    if dirty:
+        warnings.append(f"{len(dirty)} run(s) ran from a dirty work tree (uncommitted changes)")
+    return rows, differing, warnings
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m coevolve.provenance",
+                                     description="Review the provenance of runs and sweeps.")
+    parser.add_argument("paths", nargs="+", type=Path, help="run or sweep directories")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    args = parser.parse_args(argv)
+    missing = [str(p) for p in args.paths if not p.exists()]
+    if missing:
+        print(f"no such directory: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    rows, differing, warnings = review(args.paths)
+    if args.json:
+        print(json.dumps({"runs": rows, "differing": differing, "warnings": warnings}, indent=2))
+        return 0
+    if not rows:
+        print("no runs found (no provenance.json under the given directories)")
+        return 1
+    cols = ("robot", "condition", "seed", "status", "steps", "best_post_eval", "commit", "dirty")
+    table = [[("" if r[c] is None else f"{r[c]:.2f}" if isinstance(r[c], float) else str(r[c]))
+              for c in cols] for r in rows]
+    widths = [max(len(c), *(len(t[i]) for t in table)) for i, c in enumerate(cols)]
+    print("  ".join(c.ljust(w) for c, w in zip(cols, widths, strict=True)))
+    for t in table:
+        print("  ".join(v.ljust(w) for v, w in zip(t, widths, strict=True)))
+    for r in rows:
+        if r["error"]:
+            print(f"failed: {r['run']}: {r['error']}")
+    if differing:
+        print("\nconfig keys that differ between runs:")
+        for k, values in differing.items():
+            print(f"  {k}: {sorted({json.dumps(v) for v in values})}")
+    else:
+        print("\nall runs share one config apart from robot/condition/seed" if len(rows) > 1
+              else "")
+    for w in warnings:
+        print(f"warning: {w}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

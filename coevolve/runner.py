@@ -1,0 +1,194 @@
+"""The run layer: a composed config and a run directory in, one evolutionary run out.
+
+It decides whether a run is new, to be resumed or already finished; refuses to touch a run
+directory that holds a different experiment; resolves the pre-evolved body; and keeps
+provenance.json up to date (running -> finished, or failed with the error).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from coevolve import provenance
+from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, validate
+from coevolve.evolution.engine import Evolution, EvolutionSettings
+from coevolve.evolution.es import ESSettings
+from coevolve.records import RunRecorder, write_json
+from coevolve.world import TASKS, WorldSettings
+
+log = logging.getLogger("coevolve")
+
+
+class RunError(RuntimeError):
+    """A run that cannot start as asked (bad source, a directory holding another experiment)."""
+
+
+# --------------------------------------------------------------------------- config -> settings
+def body_options(robot: dict[str, Any]) -> tuple[tuple[str, float], ...]:
+    keys = ("change_rate", "angle_range", "limit_range", "start_lift")
+    return tuple((k, float(robot[k])) for k in keys if robot.get(k) is not None)
+
+
+def settings_from(cfg: dict[str, Any], source: dict[str, Any] | None = None) -> EvolutionSettings:
+    """Plain resolved config (and a pre-evolved source) -> the engine's settings."""
+    robot = cfg["robot"]
+    task = dataclasses.replace(
+        TASKS[robot["name"]], power=robot["power"], motor_coefs=tuple(robot["motor_coefs"]),
+        min_height=robot["min_height"], max_pitch=robot["max_pitch"],
+        fall_links=tuple(robot["fall_links"]), limit_penalty=robot["limit_penalty"],
+        floor_penalty=robot["floor_penalty"], energy_coef=robot["energy_coef"])
+    return EvolutionSettings(
+        robot=robot["name"], condition=cfg["condition"]["name"], seed=cfg["seed"],
+        budget_steps=cfg["budget"]["steps"], workers=cfg["evaluation"]["workers"],
+        es=ESSettings(**cfg["es"]), hidden=cfg["brain"]["hidden"],
+        action_noise=cfg["brain"]["action_noise"],
+        normaliser_fraction=cfg["brain"]["normaliser_fraction"],
+        post_eval_episodes=cfg["evaluation"]["post_eval_episodes"],
+        final_episodes=cfg["evaluation"]["final_episodes"],
+        variation_every=cfg["run"]["variation_every"],
+        checkpoint_seconds=cfg["run"]["checkpoint_seconds"],
+        squash=source["squash"] if source else cfg["body"]["squash"],
+        world=WorldSettings(**cfg["world"]),
+        source_body=tuple(source["genes"]) if source else None,
+        task=task, body_options=body_options(robot))
+
+
+# ------------------------------------------------------------------------------- pre-evolved
+def source_dir(cfg: dict[str, Any]) -> Path | None:
+    cond = cfg["condition"]
+    if cond["source"] is not None:
+        return Path(cond["source"])
+    if cond["source_sweep"] is not None:
+        return (Path(cond["source_sweep"]) / cfg["robot"]["name"] / "coevolving"
+                / f"seed_{cfg['seed']}")
+    return None
+
+
+def load_source(path: Path, cfg: dict[str, Any]) -> dict[str, Any]:
+    """The body of a finished co-evolving run of the same robot, squashed as it was there."""
+    robot = cfg["robot"]["name"]
+    where = f"condition.source={path}"
+    if not path.is_dir():
+        raise RunError(f"{where}: no such run directory")
+    prov = provenance.read(path)
+    if prov is None:
+        raise RunError(f"{where}: not a coevolve run (no provenance.json)")
+    if prov.get("robot") != robot:
+        raise RunError(f"{where} is a {prov.get('robot')} run; this run's robot is {robot}")
+    if prov.get("condition") != "coevolving":
+        raise RunError(f"{where} is a {prov.get('condition')} run; pre_evolved needs a "
+                       "co-evolving run")
+    if prov.get("status") != "finished" or not (path / "final.json").exists():
+        raise RunError(f"{where} is not finished (status: {prov.get('status')}); finish it "
+                       "first (re-run its command to resume it)")
+    body = json.loads((path / "best_body.json").read_text())
+    with np.load(path / "best.npz", allow_pickle=False) as best:
+        genes = best["body_genes"].tolist()
+    src_robot = (prov.get("config") or {}).get("robot", {})
+    for key in ("change_rate", "angle_range", "limit_range", "start_lift"):
+        if src_robot.get(key) != cfg["robot"].get(key):
+            raise RunError(f"{where} built its bodies with robot.{key}={src_robot.get(key)}; "
+                           f"this run has robot.{key}={cfg['robot'].get(key)}")
+    return {"dir": str(path.resolve()), "genes": genes, "squash": body["squash"],
+            "physical": body["physical"], "commit": (prov.get("git") or {}).get("commit")}
+
+
+# ---------------------------------------------------------------------------------- the run
+def _differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
+    keys = sorted(set(old) | set(new))
+    out = []
+    for k in keys:
+        key = f"{prefix}{k}"
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _differences(a, b, key + ".")
+        elif a != b and key not in NON_RESULT_KEYS:
+            out.append(f"{key}: {a!r} -> {b!r}")
+    return out
+
+
+def _restore_hydra_record(run_dir: Path, prov: dict[str, Any]) -> None:
+    """Hydra rewrote .hydra/ for this invocation; put back the record of the run it holds."""
+    hydra_dir = run_dir / ".hydra"
+    if hydra_dir.is_dir() and prov.get("config") is not None:
+        OmegaConf.save(OmegaConf.create(prov["config"]), hydra_dir / "config.yaml")
+        OmegaConf.save(OmegaConf.create(prov.get("overrides") or []), hydra_dir / "overrides.yaml")
+
+
+def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None) -> dict[str, Any]:
+    """Run (or resume, or recognise as finished) the run of `cfg` in `run_dir`.
+
+    Returns a summary: {"status": "finished" | "already finished", "final": {...}}.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    validate(cfg)
+    resolved = plain(cfg)
+    prov = provenance.read(run_dir)
+    if prov is not None:
+        diffs = _differences(prov.get("config") or {}, resolved)
+        if diffs:
+            _restore_hydra_record(run_dir, prov)
+            raise RunError(f"{run_dir} holds another experiment; not touching it. Differences: "
+                           + "; ".join(diffs) + ". Choose another directory "
+                           "(hydra.run.dir=... or hydra.sweep.dir=...).")
+        if prov.get("status") == "finished" and (run_dir / "final.json").exists():
+            _restore_hydra_record(run_dir, prov)
+            log.info("%s is already finished (%s steps); nothing to do", run_dir,
+                     prov.get("steps_done"))
+            return {"status": "already finished",
+                    "final": json.loads((run_dir / "final.json").read_text())}
+    src_path = source_dir(resolved)
+    source = load_source(src_path, resolved) if src_path is not None else None
+    if prov is None:
+        prov = {"status": "running", "error": None, "robot": resolved["robot"]["name"],
+                "condition": resolved["condition"]["name"], "seed": resolved["seed"],
+                "budget_steps": resolved["budget"]["steps"], "steps_done": 0,
+                "git": provenance.git_state(), "packages": provenance.packages(),
+                **provenance.machine(), "started": provenance.now(), "ended": None,
+                "config": resolved, "overrides": list(overrides or []), "resumes": [],
+                "source": None if source is None else
+                {k: source[k] for k in ("dir", "commit", "squash")}}
+    else:
+        prov["resumes"] = [*prov.get("resumes", []), {
+            "at": provenance.now(), "git": provenance.git_state(), **provenance.machine(),
+            "overrides": list(overrides or [])}]
+        prov |= {"status": "running", "error": None, "ended": None}
+        _restore_hydra_record(run_dir, prov)
+    write_json(run_dir / "provenance.json", prov)
+    settings = settings_from(resolved, source)
+    recorder = RunRecorder(run_dir, settings.robot, settings.squash,
+                           dict(settings.body_options))
+    try:
+        final = Evolution(settings, run_dir, recorder).run()
+    except BaseException as err:
+        prov |= {"status": "failed", "error": f"{type(err).__name__}: {err}",
+                 "ended": provenance.now(), "steps_done": _steps_done(run_dir)}
+        write_json(run_dir / "provenance.json", prov)
+        raise
+    if final is None:  # the checkpoint says finished, but final.json had gone missing
+        raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing")
+    prov |= {"status": "finished", "ended": provenance.now(), "steps_done": final["steps"]}
+    write_json(run_dir / "provenance.json", prov)
+    return {"status": "finished", "final": final}
+
+
+def _steps_done(run_dir: Path) -> int:
+    path = run_dir / "generations.csv"
+    if not path.exists():
+        return 0
+    lines = [line for line in path.read_text().splitlines() if line]
+    try:
+        return int(lines[-1].split(",")[1]) if len(lines) > 1 else 0
+    except (IndexError, ValueError):
+        return 0
+
+
+__all__ = ["ConfigError", "RunError", "load_source", "run", "settings_from"]

@@ -1,0 +1,3 @@
+# a few minutes per run on a laptop core
+name: demo
+steps: 200000

@@ -1,0 +1,3 @@
+# a few generations: for tests and CI
+name: smoke
+steps: 3000

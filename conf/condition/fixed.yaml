@@ -1,0 +1,2 @@
+# the hand-designed body, brain evolved
+name: fixed

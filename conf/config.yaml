@@ -1,0 +1,23 @@
+# coevolve: one run (or, with -m, a sweep) composed from the groups below.
+#   python -m coevolve robot=cheetah condition=coevolving seed=3 budget=demo
+defaults:
+  - schema
+  - robot: walker
+  - condition: fixed
+  - budget: smoke
+  - _self_
+  - override hydra/help: coevolve
+
+seed: 0
+
+hydra:
+  run:
+    dir: outputs/${budget.name}/${robot.name}/${condition.name}/seed_${seed}
+  sweep:
+    dir: multirun/${budget.name}
+    subdir: ${robot.name}/${condition.name}/seed_${seed}
+  job:
+    chdir: false
+  callbacks:
+    sweep_summary:
+      _target_: coevolve.sweep.SweepSummary

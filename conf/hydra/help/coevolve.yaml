@@ -1,0 +1,25 @@
+app_name: coevolve
+header: |
+  coevolve: body and brain co-evolution with OpenAI-ES on PyBullet locomotors
+  (Pagliuca & Nolfi, "The Dynamic of Body and Brain Co-Evolution").
+footer: |
+  Examples:
+    python -m coevolve                                   # one smoke run: walker, fixed, seed 0
+    python -m coevolve robot=cheetah condition=coevolving seed=3 budget=demo
+    python -m coevolve -m robot=walker,cheetah condition=fixed,coevolving seed='range(20)' budget=paper
+    python -m coevolve condition=pre_evolved condition.source=outputs/demo/walker/coevolving/seed_0
+    python -m coevolve --cfg job                         # print the composed config
+  Run directories: <sweep dir>/<robot>/<condition>/seed_<seed> (docs/run-directory.md).
+  Powered by Hydra (https://hydra.cc); use --hydra-help for Hydra's own options.
+template: |
+  ${hydra.help.header}
+  == Config groups ==
+  Choose one option per group (group=option):
+
+  $APP_CONFIG_GROUPS
+  == Config ==
+  Override any key (key=value); the composed defaults:
+
+  $CONFIG
+
+  ${hydra.help.footer}
