@@ -21,8 +21,36 @@ lint:
 bench: ## speed figures; writes bench.json
 	$(PY) -m bench
 
+# Local parallel sweeps by default; on a cluster: make paper LAUNCHER=hydra/launcher=submitit_slurm
+LAUNCHER ?= hydra/launcher=joblib
+SEEDS    ?= range(20)
+
+demo: ## walker: fixed and co-evolving, then pre-evolved; 2 seeds; demo budget; then the figures
+	$(PY) -m coevolve -m robot=walker condition=fixed,coevolving seed=0,1 budget=demo $(LAUNCHER)
+	$(PY) -m coevolve -m robot=walker condition=pre_evolved condition.source_sweep=multirun/demo \
+		seed=0,1 budget=demo $(LAUNCHER)
+	$(MAKE) figures SWEEPS=multirun/demo
+
+paper: ## the whole campaign at paper budget (1e8 steps per run): 240 runs, days on one machine
+	$(PY) -m coevolve -m robot=walker,cheetah condition=fixed,coevolving seed='$(SEEDS)' \
+		budget=paper $(LAUNCHER)
+	$(PY) -m coevolve -m robot=chain7,chain13 condition=coevolving seed='$(SEEDS)' budget=paper \
+		$(LAUNCHER)
+	$(PY) -m coevolve -m robot=walker,cheetah,chain7,chain13 condition=pre_evolved \
+		condition.source_sweep=multirun/paper seed='$(SEEDS)' budget=paper $(LAUNCHER)
+	$(MAKE) figures SWEEPS=multirun/paper
+
 figures: ## statistics, figures and report.md from sweeps (SWEEPS="dir ..."; default multirun/paper if present, else multirun/demo)
 	$(PY) -m analysis $(or $(SWEEPS),$(wildcard multirun/paper),multirun/demo) --out figures
+
+slurm-install: ## Debian packages for the throw-away local Slurm cluster (root)
+	scripts/slurm-local.sh install
+
+slurm-up: ## start the local cluster; then export SLURM_CONF as printed
+	scripts/slurm-local.sh up
+
+slurm-down:
+	scripts/slurm-local.sh down
 
 clean:
 	rm -rf .pytest_cache build *.egg-info
