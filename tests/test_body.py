@@ -190,3 +190,13 @@ def test_unknown_robot_and_squash_are_named():
         make_body("hopper")
     with pytest.raises(ValueError, match="unknown body squash 'sigmoid'; allowed: tanh, clip"):
         make_body("walker", "sigmoid")
+
+
+def test_gene_table_command_prints_every_gene_and_rejects_bad_genes(capsys):
+    from coevolve.body.__main__ import main
+
+    assert main(["cheetah"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 2 + 34 - 1 and "| 33 | ffoot_radius |" in out
+    assert main(["walker", "--genes", "1,2"]) == 2
+    assert "walker: expected 14 body genes" in capsys.readouterr().err
