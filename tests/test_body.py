@@ -197,6 +197,6 @@ def test_gene_table_command_prints_every_gene_and_rejects_bad_genes(capsys):
 
     assert main(["cheetah"]) == 0
     out = capsys.readouterr().out
-    assert out.count("\n") == 2 + 34 - 1 and "| 33 | ffoot_radius |" in out
+    assert out.count("\n") == 2 + 34 and "| 33 | ffoot_radius |" in out
     assert main(["walker", "--genes", "1,2"]) == 2
     assert "walker: expected 14 body genes" in capsys.readouterr().err
