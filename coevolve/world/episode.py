@@ -72,6 +72,20 @@ def motor_torques(actions: list[float], scale: list[float], joint_pos: list[floa
     return torques
 
 
+def _notifying(step: Callable[..., None], on_step: Callable[[int], None]) -> Callable[..., None]:
+    """`step` followed by `on_step(steps so far)`; calls `on_step(0)` now."""
+    count = 0
+
+    def stepped(**kwargs: int) -> None:
+        nonlocal count
+        step(**kwargs)
+        count += 1
+        on_step(count)
+
+    on_step(0)
+    return stepped
+
+
 @dataclass(frozen=True)
 class Start:
     """A built and perturbed body, ready to run."""
@@ -193,8 +207,12 @@ class Simulator:
         return self.run(self.reset(genes, seed), controller, max_steps, record)
 
     def run(self, start: Start, controller: Controller, max_steps: int | None = None,
-            record: bool = False) -> EpisodeResult:
-        """Step the started episode until it ends; the return is the sum of per-step rewards."""
+            record: bool = False, on_step: Callable[[int], None] | None = None) -> EpisodeResult:
+        """Step the started episode until it ends; the return is the sum of per-step rewards.
+
+        `on_step(n)` (e.g. a renderer) is called with 0 before the first step and with n after
+        the n-th `stepSimulation`; without it the loop is untouched.
+        """
         r, plan = start.robot, start.plan
         c, s, task = self.client, self.settings, self.task
         uid, active, links = r.uid, r.active, r.links
@@ -222,6 +240,8 @@ class Simulator:
         get_links, get_joints = pb.getLinkStates, pb.getJointStates
         set_torques, torque_mode = pb.setJointMotorControlArray, pb.TORQUE_CONTROL
         step, contacts = pb.stepSimulation, pb.getContactPoints
+        if on_step is not None:
+            step = _notifying(step, on_step)
         atan2, sin, cos, asin, hypot = math.atan2, math.sin, math.cos, math.asin, math.hypot
 
         flags = [0.0] * len(contact_links)  # previous step's contacts: the observation lags
