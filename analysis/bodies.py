@@ -1,0 +1,235 @@
+"""Figures 5 and 7: the bodies co-evolution found, next to the hand-designed one.
+
+Figure 5 (Walker2D, HalfCheetah) and Figure 7 (the 7- and 13-element chains): per robot, a grid of
+side views. The first picture is the robot's hand-designed (initial) body; then the best body of
+every co-evolving run used, sorted by seed, labelled "seed N · post-eval X" (`best.npz`'s
+`body_genes` and `post_eval`: the run's best individual and its post-evaluation). All of a robot's
+pictures share one scale, so their sizes compare. Bodies are drawn standing as built (joints at 0)
+by `coevolve.render` (PyBullet's software renderer, no display), about 10 ms a body.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .context import Context, FigureResult
+from .figures import DPI, register_figure, robot_label
+
+CONDITION = "coevolving"
+WIDTH = 1300  # pixels (6.5 in at the figures' 200 dpi): pictures are tiled in rows this wide
+TITLE_POINTS, LABEL_POINTS = 8, 5.5
+#: picture size (pixels) per robot: walkers are tall, chains long
+PIXELS = {"walker": (150, 190), "cheetah": (240, 160), "chain7": (260, 160),
+          "chain13": (300, 160)}
+OPTION_KEYS = ("change_rate", "angle_range", "limit_range", "start_lift")
+
+
+def _body_options(row: pd.Series) -> dict[str, float]:
+    """The run's body variation ranges from its (flattened) config."""
+    out = {}
+    for k in OPTION_KEYS:
+        v = row.get(f"robot.{k}")
+        if v is not None and not (isinstance(v, float) and math.isnan(v)):
+            out[k] = float(v)
+    return out
+
+
+def _read_best(path: Path) -> tuple[np.ndarray, float, str | None] | None:
+    """(body genes, post-evaluation, squash) of a run's best individual, or None."""
+    best = path / "best.npz"
+    if not best.exists():
+        return None
+    with np.load(best, allow_pickle=False) as z:
+        genes, post_eval = np.array(z["body_genes"], dtype=float), float(z["post_eval"])
+    squash = None
+    body_json = path / "best_body.json"
+    if body_json.exists():
+        squash = json.loads(body_json.read_text()).get("squash")
+    return genes, post_eval, squash
+
+
+def _why_none(ctx: Context, robot: str) -> str:
+    runs = ctx.data.runs
+    found = runs[(runs["robot"] == robot) & (runs["condition"] == CONDITION)]
+    if found.empty:
+        return "no co-evolving runs found"
+    inc = ctx.selection.included
+    inc = inc[(inc["robot"] == robot) & (inc["condition"] == CONDITION)]
+    if inc.empty:
+        hint = "" if ctx.options.include_unfinished else "; --include-unfinished uses them"
+        return f"{len(found)} co-evolving runs found, none included{hint}"
+    return f"{len(inc)} co-evolving runs included, none has best.npz"
+
+
+def _entries(ctx: Context, robot: str, notes: list[str]) -> list[dict[str, Any]]:
+    """The included co-evolving runs of `robot` that have a best body, sorted by seed."""
+    inc = ctx.selection.included
+    inc = inc[(inc["robot"] == robot) & (inc["condition"] == CONDITION)]
+    out, without = [], 0
+    for _, row in inc.iterrows():
+        try:
+            best = _read_best(Path(row["path"]))
+        except (OSError, ValueError, KeyError) as exc:
+            notes.append(f"{robot} {row['path']}: unreadable best individual ({exc})")
+            continue
+        if best is None:
+            without += 1
+            continue
+        genes, post_eval, squash = best
+        squash = squash or row.get("body.squash") or "tanh"
+        seed = row["seed"]
+        out.append({"seed": None if pd.isna(seed) else int(seed), "post_eval": post_eval,
+                    "genes": genes, "squash": str(squash), "options": _body_options(row),
+                    "path": row["path"]})
+    if without and out:
+        notes.append(f"{robot}: {without} of {len(inc)} co-evolving runs have no best.npz")
+    out.sort(key=lambda e: (e["seed"] is None, e["seed"] or 0, e["path"]))
+    return out
+
+
+def _pictures(robot: str, entries: list[dict[str, Any]],
+              notes: list[str]) -> list[tuple[str, np.ndarray]]:
+    """(label, image) of the hand-designed body and of each entry, at one scale."""
+    from coevolve.body import make_body
+    from coevolve.render import render_bodies
+
+    bodies: dict[tuple, Any] = {}
+
+    def body_of(squash: str, options: dict[str, float]):
+        key = (squash, tuple(sorted(options.items())))
+        if key not in bodies:
+            bodies[key] = make_body(robot, squash, **options)
+        return bodies[key]
+
+    first = entries[0]
+    initial = body_of(first["squash"], first["options"])
+    items, labels = [(initial, initial.zeros())], ["hand-designed"]
+    for e in entries:
+        body = body_of(e["squash"], e["options"])
+        try:
+            genes = body.check(e["genes"])
+        except ValueError as exc:
+            notes.append(f"{robot} seed {e['seed']}: {exc}")
+            continue
+        items.append((body, genes))
+        seed = "?" if e["seed"] is None else e["seed"]
+        labels.append(f"seed {seed} · post-eval {e['post_eval']:.1f}")
+    images = render_bodies(items, PIXELS.get(robot, (240, 160)))
+    return list(zip(labels, images, strict=True))
+
+
+def _font(points: float):
+    """Matplotlib's own sans-serif (DejaVu Sans) at `points` for the figures' DPI."""
+    from PIL import ImageFont
+
+    size = max(8, round(points / 72.0 * DPI))
+    try:
+        import matplotlib
+
+        return ImageFont.truetype(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" /
+                                      "DejaVuSans.ttf"), size)
+    except OSError:  # pragma: no cover - matplotlib always ships it
+        return ImageFont.load_default()
+
+
+def _lines(label: str, font, width: int) -> list[str]:
+    """The label on one line, or split at " · " when it is wider than the picture."""
+    if font.getlength(label) <= width or " · " not in label:
+        return [label]
+    return label.split(" · ")
+
+
+def sheet(blocks: list[tuple[str, list[tuple[str, np.ndarray]]]], width: int = WIDTH):
+    """One image: per block a title, then its pictures tiled in rows `width` pixels wide, each
+    under its label."""
+    from PIL import Image, ImageDraw
+
+    title_font, label_font = _font(TITLE_POINTS), _font(LABEL_POINTS)
+    line = round(label_font.size * 1.25)
+    gap = 6
+    parts: list[tuple[str, object]] = []
+    for title, pictures in blocks:
+        h, w = pictures[0][1].shape[:2]
+        cols = max(1, min(len(pictures), (width + gap) // (w + gap)))
+        wrapped = [_lines(label, label_font, w) for label, _ in pictures]
+        band = line * max(len(x) for x in wrapped) + 4
+        rows = math.ceil(len(pictures) / cols)
+        cell_h, cell_w = band + h + gap, w + gap
+        block = Image.new("RGB", (max(width, cols * cell_w - gap), rows * cell_h), "white")
+        draw = ImageDraw.Draw(block)
+        left = max(0, (block.width - (cols * cell_w - gap)) // 2)
+        for i, ((_, image), text) in enumerate(zip(pictures, wrapped, strict=True)):
+            r, c = divmod(i, cols)
+            x, y = left + c * cell_w, r * cell_h
+            block.paste(Image.fromarray(image), (x, y + band))
+            for k, t in enumerate(text):
+                draw.text((x + w / 2.0, y + band - 2 - (len(text) - 1 - k) * line), t,
+                          fill="black", font=label_font, anchor="md")
+        parts.append((title, block))
+    title_h = round(title_font.size * 1.8)
+    total_w = max(block.width for _, block in parts)
+    out = Image.new("RGB", (total_w, sum(title_h + block.height for _, block in parts)), "white")
+    draw = ImageDraw.Draw(out)
+    y = 0
+    for title, block in parts:
+        draw.text((total_w / 2.0, y + title_h / 2.0), title, fill="black", font=title_font,
+                  anchor="mm")
+        out.paste(block, ((total_w - block.width) // 2, y + title_h))
+        y += title_h + block.height
+    return out
+
+
+def body_figure(ctx: Context, out: Path, *, key: str, title: str, robots: list[str],
+                what: str) -> FigureResult:
+    """One block per robot with co-evolved bodies: the hand-designed body, then one per run.
+
+    Drawn straight into pixels (the pictures are pixels already): PNG at the figures' 200 dpi,
+    and the same image as PDF."""
+    notes: list[str] = []
+    result = FigureResult(key=key, title=title)
+    blocks, reasons, counts = [], [], []
+    for robot in robots:
+        entries = _entries(ctx, robot, notes)
+        if not entries:
+            reasons.append(f"{robot}: {_why_none(ctx, robot)}")
+            continue
+        blocks.append((f"{robot_label(robot)} (co-evolving, n = {len(entries)})",
+                       _pictures(robot, entries, notes)))
+        counts.append(f"{robot} n = {len(entries)}")
+    result.notes = reasons + notes
+    if not blocks:
+        result.missing = "no co-evolving runs with a best body: " + "; ".join(reasons)
+        return result
+    image = sheet(blocks)
+    out.mkdir(parents=True, exist_ok=True)
+    result.paths = [out / f"{key}.png", out / f"{key}.pdf"]
+    image.save(result.paths[0], dpi=(DPI, DPI), optimize=True)
+    image.save(result.paths[1], "PDF", resolution=DPI)
+    result.caption = (
+        f"{what} First picture: the hand-designed body; then the best body of each co-evolving "
+        "run (seed, and the post-evaluation of that individual from best.npz), all of a robot "
+        f"at one scale, standing as built (torso orange). Runs: {', '.join(counts)}."
+    )
+    return result
+
+
+@register_figure
+def figure5(ctx: Context, out: Path) -> FigureResult:
+    """The best co-evolved Walker2D and HalfCheetah bodies."""
+    return body_figure(ctx, out, key="figure5", title="Figure 5: co-evolved bodies",
+                       robots=["walker", "cheetah"],
+                       what="Bodies of the best co-evolved Walker2D and HalfCheetah robots.")
+
+
+@register_figure
+def figure7(ctx: Context, out: Path) -> FigureResult:
+    """The best co-evolved 7- and 13-element chains."""
+    return body_figure(ctx, out, key="figure7", title="Figure 7: co-evolved chains",
+                       robots=["chain7", "chain13"],
+                       what="Bodies of the best co-evolved 7- and 13-element chains.")

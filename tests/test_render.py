@@ -1,0 +1,304 @@
+"""Rendering (coevolve.render) and the body panels of Figures 5 and 7 (analysis.bodies).
+
+Everything runs headless (PyBullet DIRECT, software renderer) on tiny real runs: two walker seeds
+of a few thousand steps, made once for the module in this process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from coevolve import render
+from coevolve.evolution.evaluation import Evaluator
+from coevolve.evolution.seeds import Purpose, seed_for
+from coevolve.world import Simulator
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+RUN = ("robot=walker", "condition=coevolving", "budget.steps=2500", "es.pairs=5",
+       "evaluation.workers=1")
+SMALL = (64, 48)
+
+
+def _run(run_dir: Path, seed: int) -> Path:
+    """A real run, as `python -m coevolve` makes it (Hydra's compose API, in this process)."""
+    from hydra import compose, initialize_config_dir
+
+    from coevolve.config import register
+    from coevolve.runner import run
+
+    register()
+    overrides = [*RUN, f"seed={seed}"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=overrides)
+    run(cfg, run_dir, overrides)
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("render") / "sweep"
+    for seed in (0, 1):
+        _run(root / "walker" / "coevolving" / f"seed_{seed}", seed)
+    return root
+
+
+@pytest.fixture(scope="module")
+def run_dir(sweep) -> Path:
+    return sweep / "walker" / "coevolving" / "seed_0"
+
+
+def _frames(path: Path) -> list[np.ndarray]:
+    im = Image.open(path)
+    out = []
+    for i in range(im.n_frames):
+        im.seek(i)
+        out.append(np.asarray(im.convert("RGB")))
+    return out
+
+
+def _not_blank(image: np.ndarray) -> None:
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
+    assert image.std() > 10.0  # sky, ground and robot, not one flat colour
+    rgb = image.astype(int)
+    orange = rgb[..., 0] - rgb[..., 2] > 80  # the torso; sky, ground and limbs are not
+    assert orange.sum() >= 2, "no torso-coloured pixels: the robot is not in the picture"
+
+
+# ------------------------------------------------------------------------------- the hook
+def test_on_step_hook_sees_every_step_and_changes_nothing(run_dir):
+    r = render.load_run(run_dir)
+    ev = Evaluator(r.spec)
+    try:
+        world, noise = seed_for(0, Purpose.POST_EVAL, 0), seed_for(0, Purpose.POST_EVAL, 0, 1)
+        plain = render.render_episode(ev, r, world, noise, every=None)
+        calls: list[int] = []
+        sim: Simulator = ev.sim
+        start = sim.reset(r.body, world)
+        from coevolve.brain import Policy
+
+        policy = Policy(ev.network, r.brain, r.mean, r.std, noise_seed=noise,
+                        action_noise_std=r.spec.action_noise, max_steps=r.spec.world.max_steps)
+        hooked = sim.run(start, policy, on_step=calls.append)
+    finally:
+        ev.close()
+    assert calls == list(range(hooked.steps + 1))  # 0 at the start, then after every step
+    assert hooked.ret == plain.ret and hooked.steps == plain.steps
+
+
+# ------------------------------------------------------------------------------- pictures
+def test_episode_frames_are_the_size_asked_not_blank_and_move(run_dir):
+    r = render.load_run(run_dir)
+    ev = Evaluator(r.spec)
+    try:
+        out = render.render_episode(ev, r, seed_for(0, Purpose.POST_EVAL, 0),
+                                    seed_for(0, Purpose.POST_EVAL, 0, 1), size=SMALL, every=2,
+                                    max_steps=30, masks=True)
+    finally:
+        ev.close()
+    assert len(out.frames) == out.steps // 2 + 1 >= 5
+    assert out.frame_seconds == pytest.approx(2 * 0.0165)
+    for frame, mask in zip(out.frames, out.masks, strict=True):
+        assert frame.shape == (SMALL[1], SMALL[0], 3)
+        _not_blank(frame)
+        assert mask.sum() >= 20  # robot pixels
+    # the robot moves under its torques: every frame differs from the one before
+    assert all(np.any(a != b) for a, b in zip(out.frames[:-1], out.frames[1:], strict=True))
+
+
+def test_a_still_scene_renders_identically():
+    """Frames differ because the robot moves, not because rendering is noisy."""
+    sim = Simulator("walker")
+    try:
+        robot, _ = sim.build(sim.body.zeros())
+        render.prepare(sim.client, robot.uid, robot.plane)
+        cam = render.Camera(80, 60, 0.8, 2.0)
+        a, b = cam.shoot(sim.client, 0.0, robot.uid)[0], cam.shoot(sim.client, 0.0, robot.uid)[0]
+        moved = cam.shoot(sim.client, 0.3, robot.uid)[0]
+    finally:
+        sim.close()
+    assert np.array_equal(a, b) and not np.array_equal(a, moved)
+
+
+def test_cli_writes_body_png_and_a_real_time_gif(run_dir, tmp_path, capsys):
+    out = tmp_path / "r"
+    code = render.main([str(run_dir), "--size", "72x40", "--steps", "24", "--out", str(out)])
+    assert code == 0
+    body = np.asarray(Image.open(out / "body.png").convert("RGB"))
+    assert body.shape == (40, 72, 3)
+    _not_blank(body)
+    gif = Image.open(out / "episode.gif")
+    assert gif.size == (72, 40)
+    frames = _frames(out / "episode.gif")
+    for f in frames:
+        _not_blank(f)
+    durations = []
+    for i in range(gif.n_frames):
+        gif.seek(i)
+        durations.append(gif.info["duration"])
+    assert sum(durations) == pytest.approx(13 * 2 * 16.5, abs=10)  # 13 frames of 33 ms
+    text = capsys.readouterr().out
+    assert "return" in text and "not comparable" in text  # cut at 24 steps
+
+
+def test_default_body_of_the_run_and_of_a_robot(run_dir, tmp_path):
+    assert render.main([str(run_dir), "--default", "--size", "50x70",
+                        "--out", str(tmp_path / "a")]) == 0
+    image = np.asarray(Image.open(tmp_path / "a" / "body_default.png").convert("RGB"))
+    assert image.shape == (70, 50, 3)
+    _not_blank(image)
+    assert render.main(["chain7", "--default", "--size", "90x40",
+                        "--out", str(tmp_path / "b")]) == 0
+    _not_blank(np.asarray(Image.open(tmp_path / "b" / "chain7_default.png").convert("RGB")))
+    assert render.main(["nowhere", "--default"]) == 2
+
+
+def test_bodies_share_one_scale():
+    from coevolve.body import make_body
+
+    body = make_body("walker")
+    big = np.full(body.n_genes, 3.0)  # every gene at the top of its range: a bigger walker
+    small, large = render.render_bodies([(body, body.zeros()), (body, big)], (60, 80))
+    robot = [(im[..., 2].astype(int) - im[..., 0] > 60) | (im[..., 0].astype(int) - im[..., 2] > 80)
+             for im in (small, large)]  # limbs (blue) and torso (orange) against sky and ground
+    assert robot[1].sum() > robot[0].sum() > 10
+
+
+# -------------------------------------------------------------------------------- returns
+def test_rendered_post_evaluation_reproduces_best_npz(run_dir, capsys):
+    assert render.main([str(run_dir), "--episodes", "3", "--size", "48x32", "--every", "5",
+                        "--out", str(run_dir / "render3")]) == 0
+    text = capsys.readouterr().out
+    with np.load(run_dir / "best.npz") as z:
+        stored = float(z["post_eval"])
+    assert f"best.npz post_eval {stored!r}: equal" in text
+    returns = [float(line.split("return ")[1].split()[0]) for line in text.splitlines()
+               if line.startswith("render: episode ")]
+    assert len(returns) == 3 and float(np.mean(returns)) == stored
+    for name in ("episode.gif", "episode_1.gif", "episode_2.gif"):
+        assert (run_dir / "render3" / name).exists()
+
+
+def test_final_retest_and_other_seeds(run_dir, capsys):
+    assert render.main([str(run_dir), "--final", "--episodes", "2", "--no-video",
+                        "--out", str(run_dir / "renderf")]) == 0
+    text = capsys.readouterr().out
+    stored = json.loads((run_dir / "final.json").read_text())["returns"][:2]
+    assert f"vs final.json {stored}: equal" in text
+    assert render.main([str(run_dir), "--seed", "5", "--no-video",
+                        "--out", str(run_dir / "renders")]) == 0
+    assert "SeedSequence([5, 0])" in capsys.readouterr().out
+    assert render.main([str(run_dir), "--episodes", "4", "--no-video"]) == 2  # only 3 exist
+
+
+def test_a_changed_run_is_reported(run_dir, tmp_path, capsys):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    with np.load(copy / "best.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["post_eval"] = np.array(float(arrays["post_eval"]) + 1.0)
+    np.savez(copy / "best.npz", **arrays)
+    assert render.main([str(copy), "--episodes", "3", "--no-video"]) == 1
+    assert "DIFFERENT" in capsys.readouterr().out
+
+
+# -------------------------------------------------------------------------------- writing
+def test_gif_durations_follow_simulated_time():
+    d = render.gif_durations(100, 2 * 0.0165)
+    assert all(x % 10 == 0 and x > 0 for x in d)
+    assert abs(sum(d) - 100 * 33) <= 10
+    assert abs(sum(d[:37]) - 37 * 33) <= 10
+
+
+def test_mp4_goes_through_ffmpeg_when_there_is_one(tmp_path, monkeypatch):
+    frames = [np.full((6, 8, 3), i, dtype=np.uint8) for i in range(5)]
+    monkeypatch.setattr(render.shutil, "which", lambda name: None)
+    assert render.save_mp4(frames, tmp_path / "none.mp4", 0.033) is None
+    fake = tmp_path / "ffmpeg"
+    fake.write_text("#!/bin/sh\nfor a; do last=$a; done\necho \"$@\" > \"$last.args\"\n"
+                    "wc -c > \"$last\"\n")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setattr(render.shutil, "which", lambda name: str(fake))
+    path = render.save_mp4(frames, tmp_path / "e.mp4", 0.033)
+    assert path == tmp_path / "e.mp4"
+    assert int(path.read_text().split()[0]) == 5 * 6 * 8 * 3  # every frame, raw RGB
+    args = Path(f"{path}.args").read_text()
+    assert "-s 8x6" in args and "-framerate 1000/33" in args and "libx264" in args
+    assert os.path.exists(path)
+
+
+# ------------------------------------------------------------------------ analysis panels
+@pytest.fixture
+def bodies_only(monkeypatch):
+    """analysis.bodies' figures alone (importing it registers them; keep the registry clean)."""
+    from analysis import figures as figmod
+
+    monkeypatch.setattr(figmod, "FIGURES", [])
+    import analysis.bodies as bodies
+
+    monkeypatch.setattr(figmod, "FIGURES", [bodies.figure5, bodies.figure7])
+    return bodies
+
+
+FAST = dict(resamples=50, curve_resamples=50, grid_points=5)
+
+
+def test_body_panels_of_a_real_sweep(sweep, tmp_path, bodies_only):
+    from analysis.context import Options
+    from analysis.pipeline import analyse
+
+    _, results, report = analyse([sweep], tmp_path / "out", Options(**FAST))
+    by_key = {r.key: r for r in results}
+    f5, f7 = by_key["figure5"], by_key["figure7"]
+    assert f5.missing is None and [p.suffix for p in f5.paths] == [".png", ".pdf"]
+    assert Image.open(f5.paths[0]).size[0] > 300
+    assert "cheetah: no co-evolving runs found" in f5.notes
+    assert "walker n = 2" in f5.caption
+    assert f7.missing == ("no co-evolving runs with a best body: chain7: no co-evolving runs "
+                          "found; chain13: no co-evolving runs found")
+    text = report.read_text()
+    assert "](figure5.png)" in text and "**Figure 7: co-evolved chains** is not produced" in text
+
+
+def test_body_panels_label_seed_and_post_eval(sweep, bodies_only):
+    from analysis.context import Options
+    from analysis.load import load
+    from analysis.pipeline import compute
+
+    ctx = compute(load([sweep]), Options(**FAST))
+    notes: list[str] = []
+    entries = bodies_only._entries(ctx, "walker", notes)
+    pictures = bodies_only._pictures("walker", entries, notes)
+    labels = [label for label, _ in pictures]
+    stored = []
+    for seed in (0, 1):
+        with np.load(sweep / "walker" / "coevolving" / f"seed_{seed}" / "best.npz") as z:
+            stored.append(float(z["post_eval"]))
+    assert labels == ["hand-designed", f"seed 0 · post-eval {stored[0]:.1f}",
+                      f"seed 1 · post-eval {stored[1]:.1f}"]
+    assert all(im.shape == (190, 150, 3) for _, im in pictures) and not notes
+
+
+def test_body_panels_missing_without_bodies(tmp_path, bodies_only):
+    from analysis.context import Options
+    from analysis.pipeline import analyse
+    from analysis.synthetic import write_sweep
+
+    write_sweep(tmp_path / "s", robots=["walker"], conditions=["fixed", "coevolving"],
+                seeds=range(2), n_generations=5)
+    _, results, report = analyse([tmp_path / "s"], tmp_path / "out", Options(**FAST))
+    by_key = {r.key: r for r in results}
+    assert by_key["figure5"].missing == ("no co-evolving runs with a best body: walker: 2 "
+                                         "co-evolving runs included, none has best.npz; cheetah: "
+                                         "no co-evolving runs found")
+    assert not (tmp_path / "out" / "figure5.png").exists()
+    assert "**Figure 5: co-evolved bodies** is not produced: no co-evolving runs" \
+        in report.read_text()
