@@ -85,6 +85,7 @@ def compute(data: Dataset, options: Options | None = None) -> Context:
 
 def draw_figures(ctx: Context, out: Path) -> list[FigureResult]:
     """Run every registered figure generator; a generator that crashes is reported, not fatal."""
+    from . import bodies  # noqa: F401  (registers Figures 5 and 7, the body panels)
     from .figures import FIGURES
 
     results = []

@@ -390,7 +390,8 @@ def test_cli_writes_figures_tables_and_report(full_analysis):
     report = (out / "report.md").read_text()
     for key in ["figure2", "figure3", "figure4", "figure6"]:
         assert f"]({key}.png)" in report
-    assert "Missing figures" not in report
+    # synthetic runs have no best.npz, so only the body panels (Figures 5 and 7) may be missing
+    assert not re.search(r"\*\*Figure [2346]:.*\*\* is not produced", report)
     assert "OSError: disk full" in report  # the failed run and its error are reported
     assert "90 % bootstrapped CI" in report and "200 resamples per grid point" in report
 
