@@ -1,0 +1,228 @@
+"""Speed of whole generations: worker scaling, the ES's own share, and the engine's overhead.
+
+Generations of full-length episodes (1000 steps each) come from `chain7`: a chain never falls, so
+every one of its 44 episodes a generation (2·20 candidates, the centroid, 3 post-evaluations) runs
+to the step limit and a generation is always 44,000 steps. Walker and cheetah episodes end early
+under a random brain, which would make generations short and uneven.
+
+Figures (medians over generations; each run is a real `Evolution` writing a real run directory):
+
+* ``workers2_speedup``: env steps/s of a generation with 2 workers ÷ with 1 worker.
+* ``es_overhead_fraction``: the ES's own work (normaliser statistics, ask, tell, normaliser
+  update: ``Timings.es``) ÷ the generation's wall time, 2 workers, full-length episodes.
+* ``generation_overhead_ratio``: generation wall time ÷ (its episodes' simulation time ÷ workers),
+  2 workers: 1.0 would be perfect packing with no engine or IPC cost.
+* ``sim_2proc_efficiency``: seconds per bare episode (no engine) alone ÷ with two processes
+  simulating at once, and ``workers2_speedup_ceiling`` = 2 × that × the packing bound of the
+  generation's two batches (41 and 3 episodes: 44/23): what the machine allows right now (the
+  cores are shared).
+* ``walker_1e6_steps_per_s_2workers``: a walker co-evolving run to 1e6 steps on 2 workers (minutes;
+  not with ``quick``, and skipped when ``COEVOLVE_BENCH_LONG=0``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from coevolve.evolution.engine import Evolution, EvolutionSettings, Timings
+from coevolve.records import RunRecorder
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+FULL_ROBOT = "chain7"
+
+
+def _settings(robot: str, condition: str, workers: int, budget: int, **over) -> EvolutionSettings:
+    """The settings `python -m coevolve robot=<robot> condition=<condition>` would run."""
+    from hydra import compose, initialize_config_dir
+
+    from coevolve.config import plain, register
+    from coevolve.runner import settings_from
+
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[
+            f"robot={robot}", f"condition={condition}", f"budget.steps={budget}",
+            f"evaluation.workers={workers}"])
+    s = settings_from(plain(cfg))
+    return dataclasses.replace(s, checkpoint_seconds=math.inf, **over)
+
+
+def _evolve(settings: EvolutionSettings) -> tuple[Timings, list[dict[str, str]], float]:
+    """Run to the budget in a throw-away directory: (timings, generations.csv rows, wall s)."""
+    import csv
+
+    with tempfile.TemporaryDirectory(prefix="evolution-bench-") as d:
+        run_dir = Path(d)
+        recorder = RunRecorder(run_dir, settings.robot, settings.squash,
+                               dict(settings.body_options))
+        evo = Evolution(settings, run_dir, recorder)
+        start = time.perf_counter()
+        evo.run()
+        wall = time.perf_counter() - start
+        with open(run_dir / "generations.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    return evo.timings, rows, wall
+
+
+def _full_length(workers: int, generations: int, pairs: int) -> dict[str, list[float]]:
+    """Per-generation figures of `generations` chain7 generations of full-length episodes."""
+    per_gen = (2 * pairs + 1 + 3) * 1000
+    s = _settings(FULL_ROBOT, "coevolving", workers, (generations - 1) * per_gen + 1,
+                  es=dataclasses.replace(_settings(FULL_ROBOT, "coevolving", 1, 1).es,
+                                         pairs=pairs),
+                  final_episodes=1)
+    t, rows, _ = _evolve(s)
+    assert len(t.generations) == generations, (len(t.generations), generations)
+    lengths = {float(r["episode_steps_mean"]) for r in rows}
+    assert lengths == {1000.0}, f"{FULL_ROBOT} episodes were not full length: {lengths}"
+    return {
+        "steps_per_s": [per_gen / w for w in t.generations],
+        "es_fraction": [e / w for e, w in zip(t.es, t.generations, strict=True)],
+        "overhead": [w / (ep / workers) for w, ep in zip(t.generations, t.episode_seconds,
+                                                         strict=True)],
+        "wall": list(t.generations),
+    }
+
+
+def _bare_episodes(n: int) -> float:
+    """Seconds per episode of `n` full-length chain7 episodes in this process (no engine)."""
+    import numpy as np
+
+    from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
+    from coevolve.evolution.seeds import Purpose, seed_for
+
+    s = _settings(FULL_ROBOT, "coevolving", 1, 1)
+    ev = Evaluator(EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
+                                 s.body_options))
+    rng = np.random.default_rng(0)
+    brain = ev.network.init_params(rng)
+    mean, std = np.zeros(ev.network.n_in), np.ones(ev.network.n_in)
+    body = np.zeros(_n_body_genes(s))
+
+    def one(i: int) -> None:
+        ev(EpisodeTask(brain, body, mean, std, seed_for(0, Purpose.EPISODE, i),
+                       seed_for(0, Purpose.ACTION_NOISE, i)))
+
+    one(-1)  # warm-up
+    start = time.perf_counter()
+    for i in range(n):
+        one(i)
+    ev.close()
+    return (time.perf_counter() - start) / n
+
+
+def _n_body_genes(s: EvolutionSettings) -> int:
+    from coevolve.body import make_body
+
+    return make_body(s.robot, s.squash, **dict(s.body_options)).n_genes
+
+
+def _parallel_efficiency(episodes: int, repeats: int) -> float:
+    """Seconds per bare episode alone ÷ with two processes simulating at once: what the machine
+    gives a second worker (1.0 on two idle, independent cores), median over repeats."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    ratios = []
+    for _ in range(repeats):
+        with ctx.Pool(1) as pool:
+            alone = pool.map(_bare_episodes, [episodes])[0]
+        with ctx.Pool(2) as pool:
+            both = pool.map(_bare_episodes, [episodes, episodes], chunksize=1)
+        ratios.append(alone / statistics.mean(both))
+    return statistics.median(ratios)
+
+
+def _walker_1e6(workers: int = 2, steps: int = 1_000_000) -> dict[str, float]:
+    s = _settings("walker", "coevolving", workers, steps, final_episodes=10)
+    t, rows, wall = _evolve(s)
+    done = int(rows[-1]["steps"])
+    gen_wall = sum(t.generations)
+    return {
+        "steps_per_s": done / wall,  # the whole run: pool start, generations, final re-test
+        "steps_per_s_generations": done / gen_wall,
+        "generations": len(rows),
+        "wall": wall,
+        "es_fraction": statistics.median(e / w for e, w in zip(t.es, t.generations,
+                                                                strict=True)),
+        "overhead": statistics.median(w / (ep / workers) for w, ep in
+                                      zip(t.generations, t.episode_seconds, strict=True)),
+        "episode_steps_mean": done / sum(int(r["episodes"]) for r in rows),
+    }
+
+
+def _med(xs: list[float]) -> float:
+    return statistics.median(xs)
+
+
+def run(quick: bool = False) -> dict[str, float]:
+    """Time generations with 1 and 2 workers (and, unless quick, a walker run to 1e6 steps)."""
+    load_before = os.getloadavg()[0]
+    gens = 2 if quick else 4
+    pairs = 5 if quick else 20  # quick: 14 episodes a generation instead of 44
+    one = _full_length(1, gens, pairs)
+    two = _full_length(2, gens, pairs)
+    efficiency = _parallel_efficiency(4 if quick else 10, 1 if quick else 3)
+    batches = (2 * pairs + 2) // 2 + 2  # rounds of 2 episodes: ceil((2B+1)/2) + ceil(3/2)
+    packing = (2 * pairs + 4) / 2 / batches
+    results: dict[str, float] = {
+        "workers2_speedup": _med(two["steps_per_s"]) / _med(one["steps_per_s"]),
+        "es_overhead_fraction": _med(two["es_fraction"]),
+        "es_overhead_fraction_1worker": _med(one["es_fraction"]),
+        "generation_overhead_ratio": _med(two["overhead"]),
+        "generation_overhead_ratio_1worker": _med(one["overhead"]),
+        "generation_steps_per_s_1worker": _med(one["steps_per_s"]),
+        "generation_steps_per_s_2workers": _med(two["steps_per_s"]),
+        "generations_per_setting": float(gens),
+        "sim_2proc_efficiency": efficiency,
+        "load_average_1min_before": load_before,
+        "workers2_speedup_ceiling": 2 * efficiency * packing,
+    }
+    episodes = 2 * pairs + 4
+    print(f"load average before: {load_before:.2f} (other processes on the shared cores skew "
+          "every 2-worker figure)")
+    print(f"{FULL_ROBOT} co-evolving, {episodes} full-length episodes (1000 steps) a generation, "
+          f"median of {gens} generations per setting")
+    print(f"  {'workers':>7}  {'gen wall s':>10}  {'steps/s':>8}  {'ES share':>8}  "
+          f"{'wall/(sim/workers)':>18}")
+    for w, d in ((1, one), (2, two)):
+        print(f"  {w:>7}  {_med(d['wall']):>10.2f}  {_med(d['steps_per_s']):>8.0f}  "
+              f"{_med(d['es_fraction']):>8.2%}  {_med(d['overhead']):>18.3f}")
+    print(f"  workers2_speedup           {results['workers2_speedup']:.3f}  (target >= 1.9)")
+    print(f"    batches of {2 * pairs + 1} and 3 episodes on 2 workers: at most "
+          f"{episodes}/{batches} = {2 * packing:.3f}")
+    print(f"    two bare simulations at once run at {efficiency:.1%} of one alone on this machine"
+          f" now: ceiling {results['workers2_speedup_ceiling']:.3f}, the engine reaches "
+          f"{results['workers2_speedup'] / results['workers2_speedup_ceiling']:.1%} of it")
+    print(f"  es_overhead_fraction       {results['es_overhead_fraction']:.4f}  (target < 0.02)")
+    print(f"  generation_overhead_ratio  {results['generation_overhead_ratio']:.3f}  "
+          "(target <= 1.1)")
+    long = os.environ.get("COEVOLVE_BENCH_LONG", "1") != "0"
+    if quick or not long:
+        print("  walker to 1e6 steps: skipped (" + ("--quick" if quick else
+                                                   "COEVOLVE_BENCH_LONG=0") + ")")
+        return results
+    w = _walker_1e6()
+    results |= {
+        "walker_1e6_steps_per_s_2workers": w["steps_per_s"],
+        "walker_1e6_generation_steps_per_s_2workers": w["steps_per_s_generations"],
+        "walker_1e6_es_overhead_fraction": w["es_fraction"],
+        "walker_1e6_generation_overhead_ratio": w["overhead"],
+        "walker_1e6_wall_s": w["wall"],
+    }
+    print(f"walker co-evolving to 1e6 steps, 2 workers: {w['steps_per_s']:.0f} steps/s over the "
+          f"whole run ({w['wall']:.0f} s, {w['generations']:.0f} generations, "
+          f"{w['episode_steps_mean']:.0f} steps an episode); generations alone "
+          f"{w['steps_per_s_generations']:.0f} steps/s; median ES share "
+          f"{w['es_fraction']:.2%}, wall/(sim/workers) {w['overhead']:.3f}")
+    return results
+
+
+if __name__ == "__main__":
+    run()
