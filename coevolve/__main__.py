@@ -1,15 +1,22 @@
-"""The single entry point: `python -m coevolve [overrides]` for one run, `-m` for a sweep."""
+"""The single entry point: `python -m coevolve [overrides]` for one run, `-m` for a sweep.
+
+Repeat a run from its saved config (the same results, in a new directory):
+
+    python -m coevolve --config-dir <run>/.hydra --config-name config hydra.run.dir=<new dir>
+"""
 
 from __future__ import annotations
 
 import logging
+import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from coevolve.config import register
+from coevolve.config import register, typed
 
 log = logging.getLogger("coevolve")
 register()
@@ -21,7 +28,7 @@ def main(cfg: DictConfig) -> dict | None:
 
     hc = HydraConfig.get()
     try:
-        return run(cfg, hc.runtime.output_dir, list(hc.overrides.task))
+        return run(typed(cfg), hc.runtime.output_dir, list(hc.overrides.task))
     except Exception as err:
         if hc.mode != RunMode.MULTIRUN:
             raise
@@ -31,5 +38,30 @@ def main(cfg: DictConfig) -> dict | None:
         return {"status": "failed", "error": f"{type(err).__name__}: {err}"}
 
 
+def saved_config_args(argv: list[str]) -> list[str]:
+    """argv with `--config-dir <a run's .hydra>` turned into `--config-path <its absolute path>`.
+
+    Hydra searches the app's conf/ before a --config-dir, so conf/config.yaml would shadow the
+    run's saved config.yaml and the defaults would run instead of the saved experiment. As the
+    primary config directory, the saved record is what composes (typed by the schema in `main`).
+    """
+    if any(a in ("-cp", "--config-path") or a.startswith("--config-path=") for a in argv):
+        return argv
+    out = list(argv)
+    for i, arg in enumerate(out):
+        if arg in ("-cd", "--config-dir") and i + 1 < len(out):
+            where, span = out[i + 1], slice(i, i + 2)
+        elif arg.startswith("--config-dir="):
+            where, span = arg.split("=", 1)[1], slice(i, i + 1)
+        else:
+            continue
+        saved = Path(where).expanduser()
+        if (saved / "config.yaml").is_file() and (saved / "hydra.yaml").is_file():
+            out[span] = ["--config-path", str(saved.resolve())]
+        break
+    return out
+
+
 if __name__ == "__main__":
+    sys.argv = saved_config_args(sys.argv)
     main()

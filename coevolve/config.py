@@ -14,7 +14,10 @@ from enum import Enum
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
+from hydra.errors import CompactHydraException
+from hydra.experimental.callback import Callback
 from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 ROBOTS = ("walker", "cheetah", "chain7", "chain13")
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
@@ -150,28 +153,49 @@ def available_cores() -> int:
 
 
 def default_workers() -> int:
-    """All the cores this job may use, shared among the jobs a local launcher runs at once
-    (joblib's n_jobs), so a parallel sweep does not oversubscribe the machine."""
+    """All the cores this job may use, shared among the jobs a launcher runs at once, so a
+    parallel sweep does not oversubscribe the machine: Slurm's allocation as it is; else the
+    launcher's cpus_per_task (submitit_local); else the cores split among joblib's n_jobs."""
     cores = available_cores()
-    jobs = 1
+    if "SLURM_CPUS_PER_TASK" in os.environ:
+        return max(1, cores)
     try:
         from hydra.core.hydra_config import HydraConfig
 
-        n_jobs = OmegaConf.select(HydraConfig.get(), "launcher.n_jobs", default=1)
-        jobs = cores if n_jobs is None or n_jobs < 1 else int(n_jobs)
+        launcher = HydraConfig.get().launcher
     except ValueError:  # not inside a Hydra job
-        pass
+        return max(1, cores)
+    cpus = OmegaConf.select(launcher, "cpus_per_task", default=None)
+    if cpus is not None and cpus >= 1:
+        return int(cpus)
+    n_jobs = OmegaConf.select(launcher, "n_jobs", default=1)
+    jobs = cores if n_jobs is None or n_jobs < 1 else int(n_jobs)
     return max(1, cores // jobs)
 
 
 def register() -> None:
     if not OmegaConf.has_resolver("coevolve_cores"):
         OmegaConf.register_new_resolver("coevolve_cores", default_workers)
+    if not OmegaConf.has_resolver("coevolve_jobs"):  # the local launcher preset's n_jobs
+        OmegaConf.register_new_resolver("coevolve_jobs", available_cores)
     ConfigStore.instance().store(name="schema", node=Config)
 
 
-class ConfigError(ValueError):
-    """A composed config with a value outside what is allowed."""
+class ConfigError(CompactHydraException, ValueError):
+    """A composed config with a value outside what is allowed (Hydra prints just the message)."""
+
+
+def typed(cfg: DictConfig) -> DictConfig:
+    """`cfg` merged onto the schema: a config that did not come through the defaults list (a run
+    repeated from its saved .hydra/config.yaml, a `+key=...` override) is type-checked too, and
+    a key the schema does not know is refused, named."""
+    # as plain values: a typed node merges its own (forced-in) keys past the struct check
+    task = {k: v for k, v in OmegaConf.to_container(cfg, resolve=False).items()  # type: ignore
+            if k != "hydra"}
+    try:
+        return OmegaConf.merge(OmegaConf.structured(Config), task)  # type: ignore[return-value]
+    except OmegaConfBaseException as err:  # its message names the key (full_key: ...)
+        raise ConfigError(f"config does not fit the schema: {err}") from None
 
 
 def validate(cfg: DictConfig) -> None:
@@ -199,10 +223,17 @@ def validate(cfg: DictConfig) -> None:
         if not ok:
             raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
                               f"{allowed}")
+    for key, value in _numbers(plain(cfg)):  # a NaN anywhere would poison a run silently
+        if math.isnan(value):
+            raise ConfigError(f"{key}=nan is not allowed: it must be a number")
     for key in ("es.sigma", "es.stepsize", "es.weight_decay", "brain.action_noise"):
         if not math.isfinite(OmegaConf.select(cfg, key)):
             raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
                               "finite")
+    fraction = cfg.brain.normaliser_fraction
+    if not 0 <= fraction <= 1:
+        raise ConfigError(f"brain.normaliser_fraction={fraction} is not allowed: it must be in "
+                          "[0, 1]")
     n = {"walker": 6, "cheetah": 6, "chain7": 6, "chain13": 12}[cfg.robot.name]
     if len(cfg.robot.motor_coefs) != n:
         raise ConfigError(f"robot.motor_coefs has {len(cfg.robot.motor_coefs)} values; "
@@ -215,6 +246,35 @@ def validate(cfg: DictConfig) -> None:
     elif cfg.condition.source is not None or cfg.condition.source_sweep is not None:
         raise ConfigError(f"condition.source is only for condition=pre_evolved, not "
                           f"{cfg.condition.name}")
+
+
+class ValidateConfig(Callback):
+    """Hydra callback: refuse a bad config before Hydra makes a run or sweep directory.
+
+    A sweep checks its base config here; swept values are checked by each job, which then fails
+    alone and is named in the sweep summary. (Hydra turns a callback's exception into a warning,
+    so this exits instead.)"""
+
+    def _check(self, config: DictConfig) -> None:
+        try:
+            validate(typed(config))
+        except ConfigError as err:
+            raise SystemExit(f"coevolve: {err}") from None
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        self._check(config)
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        self._check(config)
+
+
+def _numbers(node: Any, key: str = "") -> list[tuple[str, float]]:
+    """(dotted key, value) of every float in a plain config, list items included."""
+    if isinstance(node, dict):
+        return [kv for k, v in node.items() for kv in _numbers(v, f"{key}.{k}" if key else k)]
+    if isinstance(node, list):
+        return [kv for i, v in enumerate(node) for kv in _numbers(v, f"{key}[{i}]")]
+    return [(key, node)] if isinstance(node, float) else []
 
 
 def plain(cfg: DictConfig) -> dict[str, Any]:

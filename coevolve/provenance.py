@@ -121,18 +121,45 @@ def review(paths: list[Path]) -> tuple[list[dict[str, Any]], dict[str, list[Any]
             "commit": (git.get("commit") or "")[:10] or None, "dirty": git.get("dirty"),
             "error": prov.get("error"),
         })
+        # a resumed run may have continued under other code: count every start
+        states = [git, *((r.get("git") or {}) for r in prov.get("resumes") or [])]
+        rows[-1]["commits"] = sorted({(g.get("commit") or "")[:10] or "None" for g in states})
+        rows[-1]["dirty"] = any(g.get("dirty") for g in states) or git.get("dirty")
         configs.append(_flatten(prov.get("config") or {}))
     keys = sorted({k for c in configs for k in c})
     differing = {k: [c.get(k) for c in configs] for k in keys
                  if len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1}
-    commits = {r["commit"] for r in rows}
+    commits = {c for r in rows for c in r["commits"]}
     if len(commits) > 1:
         warnings.append(f"runs come from {len(commits)} code versions: "
-                        + ", ".join(sorted(str(c) for c in commits)))
+                        + ", ".join(sorted(commits)))
+    for r in rows:
+        if len(r["commits"]) > 1:
+            warnings.append(f"{r['run']} was resumed under other code: "
+                            + " -> ".join(r["commits"]))
     dirty = [r["run"] for r in rows if r["dirty"]]
     if dirty:
         warnings.append(f"{len(dirty)} run(s) ran from a dirty work tree (uncommitted changes)")
     return rows, differing, warnings
+
+
+def split_differing(rows: list[dict[str, Any]], differing: dict[str, list[Any]],
+                    ) -> tuple[dict[str, list[Any]], list[str]]:
+    """(keys that vary among runs of one robot and condition: a real difference of experiment,
+    or of machine for evaluation.workers; the keys that just follow robot, condition, seed)."""
+    groups: dict[tuple[Any, Any], list[int]] = {}
+    for i, r in enumerate(rows):
+        groups.setdefault((r["robot"], r["condition"]), []).append(i)
+    within, between = {}, []
+    for key, values in differing.items():
+        varies = key not in ("seed", "condition.source") and any(
+            len({json.dumps(values[i], sort_keys=True) for i in idx}) > 1
+            for idx in groups.values())
+        if varies:
+            within[key] = values
+        else:
+            between.append(key)
+    return within, between
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -162,13 +189,16 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         if r["error"]:
             print(f"failed: {r['run']}: {r['error']}")
-    if differing:
-        print("\nconfig keys that differ between runs:")
-        for k, values in differing.items():
-            print(f"  {k}: {sorted({json.dumps(v) for v in values})}")
-    else:
-        print("\nall runs share one config apart from robot/condition/seed" if len(rows) > 1
-              else "")
+    within, between = split_differing(rows, differing)
+    if within:
+        print("\nconfig keys that differ between runs of one robot and condition:")
+        for k, values in within.items():
+            print(f"  {k}: {', '.join(sorted({json.dumps(v) for v in values}))}")
+    if between:
+        print("\nconfig keys that differ with the robot, condition or seed: "
+              + ", ".join(between))
+    if len(rows) > 1 and not within:
+        print("\nno other config key differs between the runs")
     for w in warnings:
         print(f"warning: {w}")
     return 0

@@ -7,9 +7,14 @@ provenance.json up to date (running -> finished, or failed with the error).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
 import logging
+import os
+import socket
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from coevolve import provenance
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, validate
-from coevolve.evolution.engine import Evolution, EvolutionSettings
+from coevolve.evolution.engine import CHECKPOINT, Evolution, EvolutionSettings
 from coevolve.evolution.es import ESSettings
 from coevolve.records import RunRecorder, write_json
 from coevolve.world import TASKS, WorldSettings
@@ -61,20 +66,22 @@ def settings_from(cfg: dict[str, Any], source: dict[str, Any] | None = None) -> 
 
 
 # ------------------------------------------------------------------------------- pre-evolved
-def source_dir(cfg: dict[str, Any]) -> Path | None:
+def source_dir(cfg: dict[str, Any]) -> tuple[Path, str] | None:
+    """The pre-evolved source run directory, and how the config named it (for messages)."""
     cond = cfg["condition"]
     if cond["source"] is not None:
-        return Path(cond["source"])
+        return Path(cond["source"]), f"condition.source={cond['source']}"
     if cond["source_sweep"] is not None:
-        return (Path(cond["source_sweep"]) / cfg["robot"]["name"] / "coevolving"
+        path = (Path(cond["source_sweep"]) / cfg["robot"]["name"] / "coevolving"
                 / f"seed_{cfg['seed']}")
+        return path, f"condition.source_sweep={cond['source_sweep']} ({path})"
     return None
 
 
-def load_source(path: Path, cfg: dict[str, Any]) -> dict[str, Any]:
+def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> dict[str, Any]:
     """The body of a finished co-evolving run of the same robot, squashed as it was there."""
     robot = cfg["robot"]["name"]
-    where = f"condition.source={path}"
+    where = where or f"condition.source={path}"
     if not path.is_dir():
         raise RunError(f"{where}: no such run directory")
     prov = provenance.read(path)
@@ -122,16 +129,52 @@ def _restore_hydra_record(run_dir: Path, prov: dict[str, Any]) -> None:
         OmegaConf.save(OmegaConf.create(prov.get("overrides") or []), hydra_dir / "overrides.yaml")
 
 
+def _nothing_computed(run_dir: Path, prov: dict[str, Any]) -> bool:
+    """A previous attempt that failed before its first generation (say, a missing pre-evolved
+    source): it holds no results, so a corrected config may start there afresh."""
+    return (prov.get("status") == "failed" and not prov.get("steps_done")
+            and not (run_dir / CHECKPOINT).exists() and _steps_done(run_dir) == 0)
+
+
+@contextlib.contextmanager
+def _exclusive(run_dir: Path) -> Iterator[None]:
+    """Hold the run directory's lock, so two processes (a sweep re-run while the first one's
+    Slurm jobs still run) never write one run. The kernel drops it when the process dies."""
+    path = run_dir / ".lock"
+    with open(path, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            raise RunError(f"{run_dir} is being run by {holder}; not starting it twice") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()} on {socket.gethostname()} since {provenance.now()}\n")
+        f.flush()
+        try:
+            yield
+        finally:
+            f.seek(0)
+            f.truncate()
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None) -> dict[str, Any]:
     """Run (or resume, or recognise as finished) the run of `cfg` in `run_dir`.
 
-    Returns a summary: {"status": "finished" | "already finished", "final": {...}}.
+    Returns a summary: {"status": "finished" | "already finished", "started_as": "new" |
+    "resumed" | None, "final": {...}}.
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     validate(cfg)
     resolved = plain(cfg)
     prov = provenance.read(run_dir)
+    if prov is not None and _nothing_computed(run_dir, prov):
+        log.info("%s: its last attempt failed before computing anything (%s); starting afresh",
+                 run_dir, prov.get("error"))
+        prov = None
     if prov is not None:
         diffs = _differences(prov.get("config") or {}, resolved)
         if diffs:
@@ -143,41 +186,55 @@ def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None) -> d
             _restore_hydra_record(run_dir, prov)
             log.info("%s is already finished (%s steps); nothing to do", run_dir,
                      prov.get("steps_done"))
-            return {"status": "already finished",
+            return {"status": "already finished", "started_as": None,
                     "final": json.loads((run_dir / "final.json").read_text())}
-    src_path = source_dir(resolved)
-    source = load_source(src_path, resolved) if src_path is not None else None
+    with _exclusive(run_dir):
+        return _run(resolved, run_dir, prov, list(overrides or []))
+
+
+def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
+         overrides: list[str]) -> dict[str, Any]:
+    started_as = "new" if prov is None else "resumed"
     if prov is None:
         prov = {"status": "running", "error": None, "robot": resolved["robot"]["name"],
                 "condition": resolved["condition"]["name"], "seed": resolved["seed"],
                 "budget_steps": resolved["budget"]["steps"], "steps_done": 0,
                 "git": provenance.git_state(), "packages": provenance.packages(),
                 **provenance.machine(), "started": provenance.now(), "ended": None,
-                "config": resolved, "overrides": list(overrides or []), "resumes": [],
-                "source": None if source is None else
-                {k: source[k] for k in ("dir", "commit", "squash")}}
+                "config": resolved, "overrides": overrides, "resumes": [], "source": None}
     else:
         prov["resumes"] = [*prov.get("resumes", []), {
             "at": provenance.now(), "git": provenance.git_state(), **provenance.machine(),
-            "overrides": list(overrides or [])}]
+            "overrides": overrides}]
         prov |= {"status": "running", "error": None, "ended": None}
         _restore_hydra_record(run_dir, prov)
     write_json(run_dir / "provenance.json", prov)
-    settings = settings_from(resolved, source)
-    recorder = RunRecorder(run_dir, settings.robot, settings.squash,
-                           dict(settings.body_options))
     try:
+        # inside the try: a bad pre-evolved source marks this run failed, named in the summary
+        found = source_dir(resolved)
+        source = load_source(found[0], resolved, found[1]) if found is not None else None
+        if source is not None:
+            prov["source"] = {k: source[k] for k in ("dir", "commit", "squash")}
+            write_json(run_dir / "provenance.json", prov)
+        settings = settings_from(resolved, source)
+        recorder = RunRecorder(run_dir, settings.robot, settings.squash,
+                               dict(settings.body_options))
         final = Evolution(settings, run_dir, recorder).run()
+        if final is None:  # the checkpoint says finished: killed before provenance said so
+            if not (run_dir / "final.json").exists():
+                raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing")
+            final = json.loads((run_dir / "final.json").read_text())
     except BaseException as err:
-        prov |= {"status": "failed", "error": f"{type(err).__name__}: {err}",
+        error = f"{type(err).__name__}: {err}"
+        if not isinstance(err, Exception):  # Ctrl-C, or submitit requeuing a timed-out job
+            error = f"interrupted ({error}); the same command resumes it"
+        prov |= {"status": "failed", "error": error,
                  "ended": provenance.now(), "steps_done": _steps_done(run_dir)}
         write_json(run_dir / "provenance.json", prov)
         raise
-    if final is None:  # the checkpoint says finished, but final.json had gone missing
-        raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing")
     prov |= {"status": "finished", "ended": provenance.now(), "steps_done": final["steps"]}
     write_json(run_dir / "provenance.json", prov)
-    return {"status": "finished", "final": final}
+    return {"status": "finished", "started_as": started_as, "final": final}
 
 
 def _steps_done(run_dir: Path) -> int:

@@ -1,40 +1,154 @@
-"""What a sweep ends with: a summary of its runs, naming each failed run and why."""
+"""What a sweep ends with: what each of its jobs did (ran, resumed, already finished, failed and
+why), then the state of every run under the sweep directory.
+
+Each job reports to `<sweep dir>/.jobs/<job number>.json` from wherever it ran (this process,
+a joblib worker, a Slurm node), so the summary sees failures that left nothing in their run
+directory (a refused directory holding another experiment) as well as the others.
+"""
 
 from __future__ import annotations
 
+import atexit
+import json
 import logging
 import sys
 from pathlib import Path
 from typing import Any
 
+from hydra.core.utils import JobReturn, JobStatus
 from hydra.experimental.callback import Callback
+from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from coevolve import provenance
 
 log = logging.getLogger("coevolve")
 
+JOBS = ".jobs"  # under the sweep dir: one record per job of the latest sweep command
 
-def summarise(sweep_dir: Path) -> tuple[str, int]:
-    """(a readable summary of the runs under sweep_dir, the number of failed runs)."""
+
+def read_jobs(sweep_dir: Path) -> list[dict[str, Any]]:
+    """The job records of the latest sweep command over `sweep_dir`, in job order."""
+    records = []
+    for path in (Path(sweep_dir) / JOBS).glob("*.json"):
+        try:
+            records.append(json.loads(path.read_text()))
+        except (OSError, json.JSONDecodeError):
+            continue
+    return sorted(records, key=lambda r: r.get("job", 0))
+
+
+def _name(run_dir: str | None, sweep_dir: Path) -> str:
+    if run_dir is None:
+        return "?"
+    try:
+        return str(Path(run_dir).resolve().relative_to(Path(sweep_dir).resolve()))
+    except ValueError:
+        return str(run_dir)
+
+
+def _job_outcome(record: dict[str, Any]) -> str:
+    if record["status"] == "failed":
+        return "failed"
+    if record["status"] == "already finished":
+        return "already finished"
+    return {"new": "ran", "resumed": "resumed"}.get(record.get("started_as"), "ran")
+
+
+def summarise(sweep_dir: Path, jobs: list[dict[str, Any]] | None = None,
+              complete: bool = True) -> tuple[str, int]:
+    """(a readable summary, the number of failed jobs, or of failed runs when no job records).
+
+    `jobs`: this sweep command's job records; `complete`: whether the command reached its end.
+    """
+    sweep_dir = Path(sweep_dir)
+    lines: list[str] = []
+    failed_jobs = 0
+    if jobs is not None:
+        order = ("ran", "resumed", "already finished", "failed")
+        counts = {k: 0 for k in order}
+        for j in jobs:
+            counts[_job_outcome(j)] += 1
+        failed_jobs = counts["failed"]
+        head = (f"sweep {sweep_dir}: {len(jobs)} jobs: "
+                + ", ".join(f"{counts[k]} {k}" for k in order if counts[k]))
+        if jobs and counts["already finished"] == len(jobs):
+            head += " (nothing to do)"
+        if not complete:
+            head = (f"sweep {sweep_dir} stopped before all its jobs reported (see the error "
+                    f"above); {len(jobs)} jobs reported")
+            if jobs:
+                head += ": " + ", ".join(f"{counts[k]} {k}" for k in order if counts[k])
+        lines.append(head)
+        for j in jobs:
+            if j["status"] == "failed":
+                lines.append(f"  FAILED {_name(j.get('run'), sweep_dir)}: {j.get('error')}")
     rows, _, warnings = provenance.review([sweep_dir])
-    counts: dict[str, int] = {}
+    counts = {}
     for r in rows:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
-    lines = [f"sweep {sweep_dir}: {len(rows)} runs: "
-             + ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))]
-    failed = [r for r in rows if r["status"] == "failed"]
-    for r in failed:
-        lines.append(f"  FAILED {r['robot']}/{r['condition']}/seed_{r['seed']}: {r['error']}")
+    lines.append(f"{'runs under' if jobs is not None else 'sweep'} {sweep_dir}: {len(rows)} "
+                 "runs: " + ", ".join(f"{n} {status}" for status, n in sorted(counts.items())))
+    job_failures = {_name(j.get("run"), sweep_dir) for j in jobs or [] if j["status"] == "failed"}
+    failed_runs = 0
+    for r in rows:
+        name = _name(r["run"], sweep_dir)
+        if r["status"] == "failed":
+            failed_runs += 1
+            if name not in job_failures:
+                lines.append(f"  FAILED {name}: {r['error']}")
+        elif r["status"] == "running" and not complete:
+            lines.append(f"  NOT FINISHED {name}: killed, cancelled, or still running on the "
+                         "cluster; run the same command again (once it has stopped) to resume")
     lines += [f"  warning: {w}" for w in warnings]
-    return "\n".join(lines), len(failed)
+    return "\n".join(lines), failed_jobs if jobs is not None else failed_runs
 
 
 class SweepSummary(Callback):
-    """Hydra callback: after a multirun, print the summary; exit 1 if any run failed."""
+    """Hydra callback: each job records what it did; after a multirun, print the summary and
+    exit 1 if a job failed. A sweep that stops early (a Slurm job killed, Ctrl-C) still prints
+    what it knows on the way out."""
+
+    def __init__(self) -> None:
+        self.sweep_dir: Path | None = None
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        self.sweep_dir = Path(config.hydra.sweep.dir)
+        for old in (self.sweep_dir / JOBS).glob("*.json"):  # a previous command's records
+            old.unlink(missing_ok=True)
+        atexit.register(self._stopped_early)
+
+    def on_job_end(self, config: DictConfig, job_return: JobReturn, **kwargs: Any) -> None:
+        if config.hydra.mode != RunMode.MULTIRUN:
+            return
+        from coevolve.records import write_json  # in the job's process, already imported
+
+        value = job_return._return_value  # .return_value re-raises a failed job's exception
+        if job_return.status == JobStatus.FAILED:
+            value = {"status": "failed", "error": f"{type(value).__name__}: {value}"}
+        value = value if isinstance(value, dict) else {}
+        record = {"job": int(config.hydra.job.num), "run": config.hydra.runtime.output_dir,
+                  "overrides": list(job_return.overrides or []),
+                  "status": value.get("status", "unknown"),
+                  "started_as": value.get("started_as"), "error": value.get("error"),
+                  "ended": provenance.now()}
+        jobs = Path(config.hydra.sweep.dir) / JOBS
+        jobs.mkdir(parents=True, exist_ok=True)
+        write_json(jobs / f"{record['job']}.json", record)
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        text, failed = summarise(Path(config.hydra.sweep.dir))
+        sweep_dir = Path(config.hydra.sweep.dir)
+        self.sweep_dir = None
+        text, failed = summarise(sweep_dir, read_jobs(sweep_dir))
         print(text, flush=True)
         if failed:
             sys.exit(1)
+
+    def _stopped_early(self) -> None:
+        if self.sweep_dir is None:  # the sweep reached its end and printed its summary
+            return
+        try:
+            text, _ = summarise(self.sweep_dir, read_jobs(self.sweep_dir), complete=False)
+        except Exception as err:  # on the way out: never mask the error that stopped the sweep
+            text = f"sweep {self.sweep_dir} stopped early (no summary: {err})"
+        print(text, file=sys.stderr, flush=True)

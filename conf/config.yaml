@@ -17,7 +17,10 @@ hydra:
     dir: multirun/${budget.name}
     subdir: ${robot.name}/${condition.name}/seed_${seed}
   job:
+    name: coevolve  # the log file (coevolve.log in each run dir) and the Slurm job name
     chdir: false
   callbacks:
+    validate:  # bad values are refused before a run or sweep directory is made
+      _target_: coevolve.config.ValidateConfig
     sweep_summary:
       _target_: coevolve.sweep.SweepSummary
