@@ -12,10 +12,12 @@ Figures (medians over generations; each run is a real `Evolution` writing a real
   update: ``Timings.es``) ÷ the generation's wall time, 2 workers, full-length episodes.
 * ``generation_overhead_ratio``: generation wall time ÷ (its episodes' simulation time ÷ workers),
   2 workers: 1.0 would be perfect packing with no engine or IPC cost.
-* ``sim_2proc_efficiency``: seconds per bare episode (no engine) alone ÷ with two processes
-  simulating at once, and ``workers2_speedup_ceiling`` = 2 × that × the packing bound of the
-  generation's two batches (41 and 3 episodes: 44/23): what the machine allows right now (the
-  cores are shared).
+* ``workers2_packing_bound``: the best speedup the generation's structure allows on 2 workers:
+  its two batches (2·20 candidates + centroid, then 3 post-evaluations) are each waited for, so
+  44 episodes take ceil(41/2) + ceil(3/2) = 23 rounds instead of 22: 44/23 = 1.913.
+* ``episode_slowdown_2workers``: seconds of simulation per episode (as the workers time them)
+  with 2 workers ÷ with 1: what a second busy core costs each episode on this (shared) machine.
+  ``workers2_speedup`` = 2 / (``generation_overhead_ratio`` × this), up to the ES's share.
 * ``walker_1e6_steps_per_s_2workers``: a walker co-evolving run to 1e6 steps on 2 workers (minutes;
   not with ``quick``, and skipped when ``COEVOLVE_BENCH_LONG=0``).
 """
@@ -37,8 +39,10 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 FULL_ROBOT = "chain7"
 
 
-def _settings(robot: str, condition: str, workers: int, budget: int, **over) -> EvolutionSettings:
-    """The settings `python -m coevolve robot=<robot> condition=<condition>` would run."""
+def _settings(robot: str, condition: str, workers: int, budget: int, extra: tuple[str, ...] = (),
+              **over) -> EvolutionSettings:
+    """The settings `python -m coevolve robot=<robot> condition=<condition> <extra>` would run
+    (no checkpoints before the end; `over` replaces fields)."""
     from hydra import compose, initialize_config_dir
 
     from coevolve.config import plain, register
@@ -48,7 +52,7 @@ def _settings(robot: str, condition: str, workers: int, budget: int, **over) -> 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="config", overrides=[
             f"robot={robot}", f"condition={condition}", f"budget.steps={budget}",
-            f"evaluation.workers={workers}"])
+            f"evaluation.workers={workers}", *extra])
     s = settings_from(plain(cfg))
     return dataclasses.replace(s, checkpoint_seconds=math.inf, **over)
 
@@ -74,9 +78,7 @@ def _full_length(workers: int, generations: int, pairs: int) -> dict[str, list[f
     """Per-generation figures of `generations` chain7 generations of full-length episodes."""
     per_gen = (2 * pairs + 1 + 3) * 1000
     s = _settings(FULL_ROBOT, "coevolving", workers, (generations - 1) * per_gen + 1,
-                  es=dataclasses.replace(_settings(FULL_ROBOT, "coevolving", 1, 1).es,
-                                         pairs=pairs),
-                  final_episodes=1)
+                  (f"es.pairs={pairs}",), final_episodes=1)
     t, rows, _ = _evolve(s)
     assert len(t.generations) == generations, (len(t.generations), generations)
     lengths = {float(r["episode_steps_mean"]) for r in rows}
@@ -87,56 +89,8 @@ def _full_length(workers: int, generations: int, pairs: int) -> dict[str, list[f
         "overhead": [w / (ep / workers) for w, ep in zip(t.generations, t.episode_seconds,
                                                          strict=True)],
         "wall": list(t.generations),
+        "episode": list(t.episode_seconds),
     }
-
-
-def _bare_episodes(n: int) -> float:
-    """Seconds per episode of `n` full-length chain7 episodes in this process (no engine)."""
-    import numpy as np
-
-    from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
-    from coevolve.evolution.seeds import Purpose, seed_for
-
-    s = _settings(FULL_ROBOT, "coevolving", 1, 1)
-    ev = Evaluator(EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
-                                 s.body_options))
-    rng = np.random.default_rng(0)
-    brain = ev.network.init_params(rng)
-    mean, std = np.zeros(ev.network.n_in), np.ones(ev.network.n_in)
-    body = np.zeros(_n_body_genes(s))
-
-    def one(i: int) -> None:
-        ev(EpisodeTask(brain, body, mean, std, seed_for(0, Purpose.EPISODE, i),
-                       seed_for(0, Purpose.ACTION_NOISE, i)))
-
-    one(-1)  # warm-up
-    start = time.perf_counter()
-    for i in range(n):
-        one(i)
-    ev.close()
-    return (time.perf_counter() - start) / n
-
-
-def _n_body_genes(s: EvolutionSettings) -> int:
-    from coevolve.body import make_body
-
-    return make_body(s.robot, s.squash, **dict(s.body_options)).n_genes
-
-
-def _parallel_efficiency(episodes: int, repeats: int) -> float:
-    """Seconds per bare episode alone ÷ with two processes simulating at once: what the machine
-    gives a second worker (1.0 on two idle, independent cores), median over repeats."""
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    ratios = []
-    for _ in range(repeats):
-        with ctx.Pool(1) as pool:
-            alone = pool.map(_bare_episodes, [episodes])[0]
-        with ctx.Pool(2) as pool:
-            both = pool.map(_bare_episodes, [episodes, episodes], chunksize=1)
-        ratios.append(alone / statistics.mean(both))
-    return statistics.median(ratios)
 
 
 def _walker_1e6(workers: int = 2, steps: int = 1_000_000) -> dict[str, float]:
@@ -168,9 +122,10 @@ def run(quick: bool = False) -> dict[str, float]:
     pairs = 5 if quick else 20  # quick: 14 episodes a generation instead of 44
     one = _full_length(1, gens, pairs)
     two = _full_length(2, gens, pairs)
-    efficiency = _parallel_efficiency(4 if quick else 10, 1 if quick else 3)
-    batches = (2 * pairs + 2) // 2 + 2  # rounds of 2 episodes: ceil((2B+1)/2) + ceil(3/2)
-    packing = (2 * pairs + 4) / 2 / batches
+    episodes = 2 * pairs + 4
+    rounds = (2 * pairs + 2) // 2 + 2  # rounds of 2 episodes: ceil((2B+1)/2) + ceil(3/2)
+    # seconds of simulation per episode, as the workers measured them
+    per_episode = {w: _med([ep / episodes for ep in d["episode"]]) for w, d in ((1, one), (2, two))}
     results: dict[str, float] = {
         "workers2_speedup": _med(two["steps_per_s"]) / _med(one["steps_per_s"]),
         "es_overhead_fraction": _med(two["es_fraction"]),
@@ -180,11 +135,10 @@ def run(quick: bool = False) -> dict[str, float]:
         "generation_steps_per_s_1worker": _med(one["steps_per_s"]),
         "generation_steps_per_s_2workers": _med(two["steps_per_s"]),
         "generations_per_setting": float(gens),
-        "sim_2proc_efficiency": efficiency,
         "load_average_1min_before": load_before,
-        "workers2_speedup_ceiling": 2 * efficiency * packing,
+        "workers2_packing_bound": episodes / rounds,
+        "episode_slowdown_2workers": per_episode[2] / per_episode[1],
     }
-    episodes = 2 * pairs + 4
     print(f"load average before: {load_before:.2f} (other processes on the shared cores skew "
           "every 2-worker figure)")
     print(f"{FULL_ROBOT} co-evolving, {episodes} full-length episodes (1000 steps) a generation, "
@@ -195,11 +149,12 @@ def run(quick: bool = False) -> dict[str, float]:
         print(f"  {w:>7}  {_med(d['wall']):>10.2f}  {_med(d['steps_per_s']):>8.0f}  "
               f"{_med(d['es_fraction']):>8.2%}  {_med(d['overhead']):>18.3f}")
     print(f"  workers2_speedup           {results['workers2_speedup']:.3f}  (target >= 1.9)")
-    print(f"    batches of {2 * pairs + 1} and 3 episodes on 2 workers: at most "
-          f"{episodes}/{batches} = {2 * packing:.3f}")
-    print(f"    two bare simulations at once run at {efficiency:.1%} of one alone on this machine"
-          f" now: ceiling {results['workers2_speedup_ceiling']:.3f}, the engine reaches "
-          f"{results['workers2_speedup'] / results['workers2_speedup_ceiling']:.1%} of it")
+    print(f"    = 2 / (wall/(sim/workers) {results['generation_overhead_ratio']:.3f} x episode "
+          f"slowdown {results['episode_slowdown_2workers']:.3f}, the same episode simulated "
+          "while the other core simulates too)")
+    print(f"    batches of {2 * pairs + 1} and 3 episodes, each waited for, on 2 workers: at "
+          f"most {episodes}/{rounds} = {episodes / rounds:.3f} (wall/(sim/workers) >= "
+          f"{2 * rounds / episodes:.3f})")
     print(f"  es_overhead_fraction       {results['es_overhead_fraction']:.4f}  (target < 0.02)")
     print(f"  generation_overhead_ratio  {results['generation_overhead_ratio']:.3f}  "
           "(target <= 1.1)")

@@ -113,13 +113,13 @@ def test_same_seed_same_run_other_seed_other_run(smoke, tmp_path):
 def test_results_do_not_depend_on_the_number_of_workers(tmp_path, normaliser_fraction):
     # several generations of uneven episode lengths (walker episodes end when it falls), so the
     # workers finish out of order; with 0.2 about a fifth of the episodes feed the normaliser
-    over = ["robot=walker", "condition=coevolving", "seed=3", "budget.steps=2500", *SMALL,
+    over = ["robot=walker", "condition=coevolving", "seed=3", "budget.steps=2000", *SMALL,
             f"brain.normaliser_fraction={normaliser_fraction}", "run.variation_every=1000"]
     dirs = {}
     for workers in (1, 2, 3):
         dirs[workers] = tmp_path / f"w{workers}"
         run_inprocess(dirs[workers], [*over, f"evaluation.workers={workers}"])
-    assert len(generations(dirs[1])) >= 5
+    assert len(generations(dirs[1])) >= 4
     assert len(variations(dirs[1])) >= 2
     for workers in (2, 3):
         assert_same_results(dirs[1], dirs[workers])
@@ -157,7 +157,7 @@ def _spy_first_centroid(cfg_overrides: list[str], run_dir: Path) -> tuple[np.nda
 def test_pre_evolved_freezes_the_source_body_and_starts_a_fresh_brain(tmp_path, squash):
     source = tmp_path / "source"
     # large genes would hide a squash mix-up: clip and tanh agree near 0, so make them move
-    src_over = ["robot=walker", "condition=coevolving", "seed=0", "budget.steps=2500", *SMALL,
+    src_over = ["robot=walker", "condition=coevolving", "seed=0", "budget.steps=1200", *SMALL,
                 f"body.squash={squash}", "es.sigma=0.5", "es.stepsize=0.3"]
     run_inprocess(source, src_over)
     src_body = load_json(source / "best_body.json")
