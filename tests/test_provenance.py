@@ -28,22 +28,23 @@ def review(*paths: Path, json_out: bool = False) -> subprocess.CompletedProcess[
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> Path:
-    """walker fixed/coevolving seed 0 with es.sigma 0.02, and fixed seed 1 with es.sigma 0.05."""
+    """walker fixed and coevolving, seed 0, es.sigma 0.02 and 0.05: one sweep command (so one
+    code version, whatever is committed meanwhile)."""
     root = tmp_path_factory.mktemp("prov")
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    base = [sys.executable, "-m", "coevolve", "-m", "robot=walker", "budget=smoke",
-            "evaluation.workers=1", "es.pairs=3", f"hydra.sweep.dir={root / 'multirun'}"]
-    for extra in (["condition=fixed,coevolving", "seed=0"],
-                  ["condition=fixed", "seed=1", "es.sigma=0.05"]):
-        proc = subprocess.run(base + extra, cwd=root, env=env, capture_output=True, text=True,
-                              timeout=120)
-        assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = subprocess.run(
+        [sys.executable, "-m", "coevolve", "-m", "robot=walker", "condition=fixed,coevolving",
+         "seed=0", "es.sigma=0.02,0.05", "budget=smoke", "evaluation.workers=1", "es.pairs=3",
+         "hydra.sweep.subdir=${robot.name}/${condition.name}/seed_${seed}/sigma_${es.sigma}",
+         f"hydra.sweep.dir={root / 'multirun'}"],
+        cwd=root, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
     return root / "multirun"
 
 
 def test_every_run_writes_provenance(runs):
     dirs = provenance.find_runs([runs])
-    assert len(dirs) == 3
+    assert len(dirs) == 4
     for d in dirs:
         p = json.loads((d / "provenance.json").read_text())
         assert set(KEYS) <= set(p)
@@ -60,28 +61,27 @@ def test_review_lists_runs_and_differing_keys(runs):
     lines = proc.stdout.splitlines()
     assert lines[0].split() == ["robot", "condition", "seed", "status", "steps",
                                 "best_post_eval", "commit", "dirty"]
-    rows = [line.split() for line in lines[1:4]]
+    rows = [line.split() for line in lines[1:5]]
     assert sorted((r[0], r[1], r[2], r[3]) for r in rows) == [
-        ("walker", "coevolving", "0", "finished"), ("walker", "fixed", "0", "finished"),
-        ("walker", "fixed", "1", "finished")]
+        ("walker", "coevolving", "0", "finished")] * 2 + [("walker", "fixed", "0", "finished")] * 2
     for r in rows:
         assert int(r[4]) >= 3000 and float(r[5]) == float(r[5])
     out = proc.stdout
     assert "differ between runs of one robot and condition:\n  es.sigma: 0.02, 0.05" in out
-    assert "with the robot, condition or seed: condition.name, seed" in out
+    assert "with the robot, condition or seed: condition.name\n" in out
     assert "code versions" not in out  # one commit
     # a single run directory works too
-    one = review(runs / "walker" / "fixed" / "seed_0")
+    one = review(runs / "walker" / "fixed" / "seed_0" / "sigma_0.02")
     assert one.returncode == 0 and len(one.stdout.splitlines()) >= 2
 
 
 def test_review_warns_on_mixed_code_versions_and_dirty_trees(runs, tmp_path):
     sweep = shutil.copytree(runs, tmp_path / "multirun")
-    path = sweep / "walker" / "fixed" / "seed_1" / "provenance.json"
+    path = sweep / "walker" / "fixed" / "seed_0" / "sigma_0.05" / "provenance.json"
     p = json.loads(path.read_text())
     p["git"] = {"commit": "0123456789abcdef0123456789abcdef01234567", "dirty": True}
     path.write_text(json.dumps(p))
-    path = sweep / "walker" / "coevolving" / "seed_0" / "provenance.json"
+    path = sweep / "walker" / "coevolving" / "seed_0" / "sigma_0.02" / "provenance.json"
     p = json.loads(path.read_text())
     p["resumes"] = [{"at": p["started"], "git": {"commit": "fedcba98765432100000", "dirty": False}}]
     path.write_text(json.dumps(p))
@@ -89,16 +89,16 @@ def test_review_warns_on_mixed_code_versions_and_dirty_trees(runs, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "warning: runs come from 3 code versions" in proc.stdout, proc.stdout
     assert "0123456789" in proc.stdout and "fedcba9876" in proc.stdout
-    assert "coevolving/seed_0 was resumed under other code" in proc.stdout
+    assert "coevolving/seed_0/sigma_0.02 was resumed under other code" in proc.stdout
     assert "ran from a dirty work tree" in proc.stdout
     data = json.loads(review(sweep, json_out=True).stdout)
-    assert len(data["runs"]) == 3 and "es.sigma" in data["differing"]
+    assert len(data["runs"]) == 4 and "es.sigma" in data["differing"]
     assert any("code versions" in w for w in data["warnings"])
 
 
 def test_review_names_failed_runs_and_missing_dirs(runs, tmp_path):
     sweep = shutil.copytree(runs, tmp_path / "multirun")
-    path = sweep / "walker" / "fixed" / "seed_0" / "provenance.json"
+    path = sweep / "walker" / "fixed" / "seed_0" / "sigma_0.02" / "provenance.json"
     p = json.loads(path.read_text())
     p |= {"status": "failed", "error": "RuntimeError: NaN in observations"}
     path.write_text(json.dumps(p))

@@ -208,7 +208,6 @@ def test_directory_holding_another_experiment_is_refused(smoke, tmp_path):
     sweep_dir = copy_sweep(smoke, tmp_path / "multirun")
     run = sweep_dir / "walker" / "fixed" / "seed_0"
     before = snapshot(run)
-    saved = (run / ".hydra" / "config.yaml").read_text()
     single = coevolve("robot=walker", "condition=fixed", "seed=0", *FAST, "es.sigma=0.05",
                       f"hydra.run.dir={run}", cwd=tmp_path)
     assert single.returncode != 0
@@ -220,7 +219,7 @@ def test_directory_holding_another_experiment_is_refused(smoke, tmp_path):
     assert proc.returncode == 1
     assert "FAILED walker/fixed/seed_0" in proc.stdout and "es.sigma" in proc.stdout
     assert snapshot(run) == before
-    assert "sigma: 0.02" in (run / ".hydra" / "config.yaml").read_text() or saved
+    assert "sigma: 0.02" in (run / ".hydra" / "config.yaml").read_text()
 
 
 def test_repeat_a_run_from_its_saved_config(smoke, tmp_path):
