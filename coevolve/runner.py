@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
 
 from coevolve import provenance
@@ -31,8 +32,9 @@ from coevolve.world import TASKS, WorldSettings
 log = logging.getLogger("coevolve")
 
 
-class RunError(RuntimeError):
-    """A run that cannot start as asked (bad source, a directory holding another experiment)."""
+class RunError(CompactHydraException, RuntimeError):
+    """A run that cannot start as asked (bad source, a directory holding another experiment);
+    Hydra prints just the message."""
 
 
 # --------------------------------------------------------------------------- config -> settings
