@@ -21,17 +21,18 @@ lint:
 bench: ## speed figures; writes bench.json
 	$(PY) -m bench
 
-# Local parallel sweeps by default; on a cluster: make paper LAUNCHER=hydra/launcher=submitit_slurm
-LAUNCHER ?= hydra/launcher=joblib
+# Local parallel sweeps by default (one run per core, evaluation.workers = the cores left to it);
+# on a cluster: make paper LAUNCHER=hydra/launcher=slurm_paper
+LAUNCHER ?= hydra/launcher=local
 SEEDS    ?= range(20)
 
-demo: ## walker: fixed and co-evolving, then pre-evolved; 2 seeds; demo budget; then the figures
+demo: ## walker: fixed and co-evolving, then pre-evolved; 2 seeds; demo budget; then the figures (~4 min on 2 cores)
 	$(PY) -m coevolve -m robot=walker condition=fixed,coevolving seed=0,1 budget=demo $(LAUNCHER)
 	$(PY) -m coevolve -m robot=walker condition=pre_evolved condition.source_sweep=multirun/demo \
 		seed=0,1 budget=demo $(LAUNCHER)
 	$(MAKE) figures SWEEPS=multirun/demo
 
-paper: ## the whole campaign at paper budget (1e8 steps per run): 240 runs, days on one machine
+paper: ## the whole campaign at paper budget (1e8 steps per run): 200 runs, days on one machine
 	$(PY) -m coevolve -m robot=walker,cheetah condition=fixed,coevolving seed='$(SEEDS)' \
 		budget=paper $(LAUNCHER)
 	$(PY) -m coevolve -m robot=chain7,chain13 condition=coevolving seed='$(SEEDS)' budget=paper \

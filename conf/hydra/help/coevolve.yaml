@@ -9,6 +9,10 @@ footer: |
     python -m coevolve -m robot=walker,cheetah condition=fixed,coevolving seed='range(20)' budget=paper
     python -m coevolve condition=pre_evolved condition.source=outputs/demo/walker/coevolving/seed_0
     python -m coevolve --cfg job                         # print the composed config
+    python -m coevolve -m ... hydra/launcher=local       # parallel here (joblib, cores split)
+    python -m coevolve -m ... hydra/launcher=slurm       # Slurm (also slurm_paper, submitit_slurm, submitit_local, joblib)
+    python -m coevolve --config-dir <run>/.hydra --config-name config hydra.run.dir=<new dir>   # repeat a run
+    python -m coevolve.provenance <run or sweep dir>     # what produced a run or sweep
   Run directories: <sweep dir>/<robot>/<condition>/seed_<seed> (docs/run-directory.md).
   Powered by Hydra (https://hydra.cc); use --hydra-help for Hydra's own options.
 template: |
