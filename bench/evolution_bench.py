@@ -5,7 +5,9 @@ every one of its 44 episodes a generation (2·20 candidates, the centroid, 3 pos
 to the step limit and a generation is always 44,000 steps. Walker and cheetah episodes end early
 under a random brain, which would make generations short and uneven.
 
-Figures (medians over generations; each run is a real `Evolution` writing a real run directory):
+Figures (medians over generations; each run is a real `Evolution` writing a real run directory).
+The 1- and 2-worker generations alternate, the same generation for both, so that the load other
+processes put on the shared cores falls on both alike:
 
 * ``workers2_speedup``: env steps/s of a generation with 2 workers ÷ with 1 worker.
 * ``es_overhead_fraction``: the ES's own work (normaliser statistics, ask, tell, normaliser
@@ -74,11 +76,12 @@ def _evolve(settings: EvolutionSettings) -> tuple[Timings, list[dict[str, str]],
     return evo.timings, rows, wall
 
 
-def _full_length(workers: int, generations: int, pairs: int) -> dict[str, list[float]]:
+def _full_length(workers: int, generations: int, pairs: int, seed: int = 0,
+                 ) -> dict[str, list[float]]:
     """Per-generation figures of `generations` chain7 generations of full-length episodes."""
     per_gen = (2 * pairs + 1 + 3) * 1000
     s = _settings(FULL_ROBOT, "coevolving", workers, (generations - 1) * per_gen + 1,
-                  (f"es.pairs={pairs}",), final_episodes=1)
+                  (f"es.pairs={pairs}", f"seed={seed}"), final_episodes=1)
     t, rows, _ = _evolve(s)
     assert len(t.generations) == generations, (len(t.generations), generations)
     lengths = {float(r["episode_steps_mean"]) for r in rows}
@@ -91,6 +94,21 @@ def _full_length(workers: int, generations: int, pairs: int) -> dict[str, list[f
         "wall": list(t.generations),
         "episode": list(t.episode_seconds),
     }
+
+
+def _alternating(repeats: int, pairs: int) -> tuple[dict[int, dict[str, list[float]]],
+                                                    list[float]]:
+    """The same generation (seed i's first) with 1 worker, then with 2, `repeats` times: the
+    two settings see the same work and, interleaved, about the same load from other processes.
+    Returns the per-setting figures and the per-repeat speedups."""
+    runs: dict[int, dict[str, list[float]]] = {1: {}, 2: {}}
+    speedups = []
+    for i in range(repeats):
+        for w in (1, 2):
+            for k, v in _full_length(w, 1, pairs, seed=i).items():
+                runs[w].setdefault(k, []).extend(v)
+        speedups.append(runs[2]["steps_per_s"][-1] / runs[1]["steps_per_s"][-1])
+    return runs, speedups
 
 
 def _walker_1e6(workers: int = 2, steps: int = 1_000_000) -> dict[str, float]:
@@ -118,16 +136,18 @@ def _med(xs: list[float]) -> float:
 def run(quick: bool = False) -> dict[str, float]:
     """Time generations with 1 and 2 workers (and, unless quick, a walker run to 1e6 steps)."""
     load_before = os.getloadavg()[0]
-    gens = 2 if quick else 4
+    gens = 2 if quick else 5
     pairs = 5 if quick else 20  # quick: 14 episodes a generation instead of 44
-    one = _full_length(1, gens, pairs)
-    two = _full_length(2, gens, pairs)
+    runs, speedups = _alternating(gens, pairs)
+    one, two = runs[1], runs[2]
     episodes = 2 * pairs + 4
     rounds = (2 * pairs + 2) // 2 + 2  # rounds of 2 episodes: ceil((2B+1)/2) + ceil(3/2)
     # seconds of simulation per episode, as the workers measured them
     per_episode = {w: _med([ep / episodes for ep in d["episode"]]) for w, d in ((1, one), (2, two))}
     results: dict[str, float] = {
-        "workers2_speedup": _med(two["steps_per_s"]) / _med(one["steps_per_s"]),
+        "workers2_speedup": _med(speedups),
+        "workers2_speedup_min": min(speedups),
+        "workers2_speedup_max": max(speedups),
         "es_overhead_fraction": _med(two["es_fraction"]),
         "es_overhead_fraction_1worker": _med(one["es_fraction"]),
         "generation_overhead_ratio": _med(two["overhead"]),
@@ -141,14 +161,15 @@ def run(quick: bool = False) -> dict[str, float]:
     }
     print(f"load average before: {load_before:.2f} (other processes on the shared cores skew "
           "every 2-worker figure)")
-    print(f"{FULL_ROBOT} co-evolving, {episodes} full-length episodes (1000 steps) a generation, "
-          f"median of {gens} generations per setting")
+    print(f"{FULL_ROBOT} co-evolving, {episodes} full-length episodes (1000 steps) a generation; "
+          f"the same {gens} generations with 1 and 2 workers, alternately; medians")
     print(f"  {'workers':>7}  {'gen wall s':>10}  {'steps/s':>8}  {'ES share':>8}  "
           f"{'wall/(sim/workers)':>18}")
     for w, d in ((1, one), (2, two)):
         print(f"  {w:>7}  {_med(d['wall']):>10.2f}  {_med(d['steps_per_s']):>8.0f}  "
               f"{_med(d['es_fraction']):>8.2%}  {_med(d['overhead']):>18.3f}")
-    print(f"  workers2_speedup           {results['workers2_speedup']:.3f}  (target >= 1.9)")
+    print(f"  workers2_speedup           {results['workers2_speedup']:.3f}  (target >= 1.9; "
+          f"{gens} pairs: {', '.join(f'{x:.3f}' for x in speedups)})")
     print(f"    = 2 / (wall/(sim/workers) {results['generation_overhead_ratio']:.3f} x episode "
           f"slowdown {results['episode_slowdown_2workers']:.3f}, the same episode simulated "
           "while the other core simulates too)")
