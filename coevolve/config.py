@@ -7,8 +7,10 @@ default (docs/fidelity.md says where each comes from).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
+import typing
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -18,6 +20,9 @@ from hydra.errors import CompactHydraException
 from hydra.experimental.callback import Callback
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
+
+from coevolve.evolution.es import ESSettings
+from coevolve.world.settings import WorldSettings
 
 ROBOTS = ("walker", "cheetah", "chain7", "chain13")
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
@@ -76,16 +81,19 @@ class EvaluationConfig:
     final_episodes: int = 10
 
 
-@dataclass
-class ESConfig:
-    pairs: int = 20  # mirrored pairs: 40 candidates per generation
-    sigma: float = 0.02
-    stepsize: float = 0.01  # Adam
-    beta1: float = 0.9
-    beta2: float = 0.999
-    epsilon: float = 1e-8
-    weight_decay: float = 0.005
-    decay: Decay = Decay.l1  # the paper; l2 is what the released code does
+def _twin(settings: type, name: str, **typed: tuple[type, Any]) -> type:
+    """A structured-config twin of a frozen settings dataclass: the same fields with the same
+    defaults, so each number lives in one place; `typed` swaps a field's type and default (an
+    Enum, so Hydra refuses an unknown choice and names the key)."""
+    hints = typing.get_type_hints(settings)
+    spec = [(f.name, *typed.get(f.name, (hints[f.name], f.default))) for f in
+            dataclasses.fields(settings)]
+    twin = dataclasses.make_dataclass(name, [(n, t, field(default=d)) for n, t, d in spec])
+    twin.__module__ = __name__
+    return twin
+
+
+ESConfig = _twin(ESSettings, "ESConfig", decay=(Decay, Decay.l1))
 
 
 @dataclass
@@ -100,24 +108,7 @@ class BodyConfig:
     squash: Squash = Squash.tanh  # the paper; clip is what the released code does
 
 
-@dataclass
-class WorldConfig:
-    gravity: float = -9.8
-    timestep: float = 0.0165
-    substeps: int = 4
-    solver_iterations: int = 5
-    contact_erp: float = 0.9
-    plane_friction: float = 0.8
-    plane_restitution: float = 0.5
-    max_steps: int = 1000
-    joint_perturbation: float = 0.1
-    target_x: float = 1000.0
-    joint_speed_limit: float = 5.0
-    body_speed_limit: float = 5.0
-    speed_penalty: float = 500.0
-    null_torque: bool = True
-    scale_termination_height: bool = True
-    energy_from: Energy = Energy.torque
+WorldConfig = _twin(WorldSettings, "WorldConfig", energy_from=(Energy, Energy.torque))
 
 
 @dataclass

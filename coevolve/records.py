@@ -5,16 +5,13 @@ This is the only writer of the files that `analysis/` reads.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from coevolve.body import make_body
 from coevolve.evolution.engine import Individual
+from coevolve.files import atomic_write, write_json, write_npz
 
 GENERATION_COLUMNS = (
     "generation", "steps", "fitness_best", "fitness_mean", "fitness_centroid", "post_eval",
@@ -24,21 +21,6 @@ GENERATION_COLUMNS = (
 WALL_CLOCK_COLUMNS = ("wall_time", "steps_per_second")
 VARIATION_COLUMNS = ("steps", "control_variation", "body_variation",
                      "control_variation_centroid", "body_variation_centroid")
-
-
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write via a temporary file and rename, so a reader never sees half a file."""
-    raw = data.encode() if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-")
-    with os.fdopen(fd, "wb") as f:
-        f.write(raw)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def write_json(path: Path, obj: Any) -> None:
-    atomic_write(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
 def _cell(v: object) -> str:
@@ -93,10 +75,7 @@ class RunRecorder:
         self.variations.append(row)
 
     def best(self, individual: Individual) -> None:
-        fd, tmp = tempfile.mkstemp(dir=self.dir, prefix=".best-", suffix=".npz")
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **individual.arrays())
-        os.replace(tmp, self.dir / "best.npz")
+        write_npz(self.dir / "best.npz", individual.arrays())
         write_json(self.dir / "best_body.json", {
             "robot": self.body.robot, "squash": self.body.squash,
             "generation": individual.generation, "post_eval": individual.post_eval,

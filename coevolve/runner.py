@@ -26,7 +26,8 @@ from coevolve import provenance
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, validate
 from coevolve.evolution.engine import CHECKPOINT, Evolution, EvolutionSettings
 from coevolve.evolution.es import ESSettings
-from coevolve.records import RunRecorder, write_json
+from coevolve.files import write_json
+from coevolve.records import RunRecorder
 from coevolve.world import TASKS, WorldSettings
 
 log = logging.getLogger("coevolve")

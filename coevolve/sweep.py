@@ -121,7 +121,7 @@ class SweepSummary(Callback):
     def on_job_end(self, config: DictConfig, job_return: JobReturn, **kwargs: Any) -> None:
         if config.hydra.mode != RunMode.MULTIRUN:
             return
-        from coevolve.records import write_json  # in the job's process, already imported
+        from coevolve.files import write_json
 
         value = job_return._return_value  # .return_value re-raises a failed job's exception
         if job_return.status == JobStatus.FAILED:

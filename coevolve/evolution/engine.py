@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +32,7 @@ from coevolve.evolution.evaluation import (
 )
 from coevolve.evolution.genome import Genome
 from coevolve.evolution.seeds import CENTROID, Purpose, chance, seed_for
+from coevolve.files import write_npz
 from coevolve.world import TASKS, Task, WorldSettings
 
 log = logging.getLogger("coevolve")
@@ -154,12 +153,7 @@ class Evolution:
                   "centroid_snapshot": self.centroid_snapshot,
                   "wall_time": np.array(self.wall_offset + time.monotonic() - self._t0),
                   "finished": np.array(self.finished)}
-        fd, tmp = tempfile.mkstemp(dir=self.state_dir, prefix=".checkpoint-", suffix=".npz")
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **state)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.state_dir / CHECKPOINT)
+        write_npz(self.state_dir / CHECKPOINT, state)
         self._last_save = time.monotonic()
 
     def _load(self, path: Path) -> None:
