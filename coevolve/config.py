@@ -131,6 +131,9 @@ class Config:
     run: RunConfig = field(default_factory=RunConfig)
 
 
+# keys where inf means something: checkpoint only at the end
+INFINITE_OK = ("run.checkpoint_seconds",)
+
 # keys that change how fast a run goes, never what it computes: a run may resume with others
 NON_RESULT_KEYS = ("evaluation.workers", "run.checkpoint_seconds")
 
@@ -214,13 +217,10 @@ def validate(cfg: DictConfig) -> None:
         if not ok:
             raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
                               f"{allowed}")
-    for key, value in _numbers(plain(cfg)):  # a NaN anywhere would poison a run silently
-        if math.isnan(value):
-            raise ConfigError(f"{key}=nan is not allowed: it must be a number")
-    for key in ("es.sigma", "es.stepsize", "es.weight_decay", "brain.action_noise"):
-        if not math.isfinite(OmegaConf.select(cfg, key)):
-            raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
-                              "finite")
+    for key, value in _numbers(plain(cfg)):  # a NaN or inf anywhere would poison a run silently
+        if not math.isfinite(value) and not (key in INFINITE_OK and value == math.inf):
+            raise ConfigError(f"{key}={value} is not allowed: it must be a finite number"
+                              + (" (or inf)" if key in INFINITE_OK else ""))
     fraction = cfg.brain.normaliser_fraction
     if not 0 <= fraction <= 1:
         raise ConfigError(f"brain.normaliser_fraction={fraction} is not allowed: it must be in "

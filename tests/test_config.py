@@ -197,3 +197,11 @@ def test_saved_config_is_typed_by_the_schema():
     bad.es.sigmaa = 0.1
     with pytest.raises(ConfigError, match="sigmaa"):
         typed(bad)
+
+
+def test_infinite_values_are_refused_except_where_inf_means_something():
+    with pytest.raises(ConfigError, match=r"robot.min_height=inf is not allowed"):
+        validate(typed(composed("robot.min_height=inf")))
+    with pytest.raises(ConfigError, match=r"world.plane_friction=-inf is not allowed"):
+        validate(typed(composed("world.plane_friction=-inf")))
+    validate(typed(composed("run.checkpoint_seconds=inf")))  # checkpoint only at the end
