@@ -98,15 +98,17 @@ def _full_length(workers: int, generations: int, pairs: int, seed: int = 0,
 
 def _alternating(repeats: int, pairs: int) -> tuple[dict[int, dict[str, list[float]]],
                                                     list[float]]:
-    """The same generation (seed i's first) with 1 worker, then with 2, `repeats` times: the
-    two settings see the same work and, interleaved, about the same load from other processes.
-    Returns the per-setting figures and the per-repeat speedups."""
+    """The same generation (seed i's second of three) with 1 worker, then with 2, `repeats`
+    times: the two settings see the same work and, interleaved, about the same load from other
+    processes. The second generation is the steady state: its post-evaluation runs in one batch
+    with the third generation's candidates (the first also runs its own candidates, the last
+    only its post-evaluation). Returns the per-setting figures and the per-repeat speedups."""
     runs: dict[int, dict[str, list[float]]] = {1: {}, 2: {}}
     speedups = []
     for i in range(repeats):
         for w in (1, 2):
-            for k, v in _full_length(w, 1, pairs, seed=i).items():
-                runs[w].setdefault(k, []).extend(v)
+            for k, v in _full_length(w, 3, pairs, seed=i).items():
+                runs[w].setdefault(k, []).append(v[1])
         speedups.append(runs[2]["steps_per_s"][-1] / runs[1]["steps_per_s"][-1])
     return runs, speedups
 
@@ -136,12 +138,12 @@ def _med(xs: list[float]) -> float:
 def run(quick: bool = False) -> dict[str, float]:
     """Time generations with 1 and 2 workers (and, unless quick, a walker run to 1e6 steps)."""
     load_before = os.getloadavg()[0]
-    gens = 2 if quick else 5
+    gens = 2 if quick else 3
     pairs = 5 if quick else 20  # quick: 14 episodes a generation instead of 44
     runs, speedups = _alternating(gens, pairs)
     one, two = runs[1], runs[2]
     episodes = 2 * pairs + 4
-    rounds = (2 * pairs + 2) // 2 + 2  # rounds of 2 episodes: ceil((2B+1)/2) + ceil(3/2)
+    rounds = (episodes + 1) // 2  # one batch (this post-evaluation + the next candidates)
     # seconds of simulation per episode, as the workers measured them
     per_episode = {w: _med([ep / episodes for ep in d["episode"]]) for w, d in ((1, one), (2, two))}
     results: dict[str, float] = {
@@ -162,7 +164,7 @@ def run(quick: bool = False) -> dict[str, float]:
     print(f"load average before: {load_before:.2f} (other processes on the shared cores skew "
           "every 2-worker figure)")
     print(f"{FULL_ROBOT} co-evolving, {episodes} full-length episodes (1000 steps) a generation; "
-          f"the same {gens} generations with 1 and 2 workers, alternately; medians")
+          f"the steady-state generation of {gens} runs with 1 and 2 workers, alternately; medians")
     print(f"  {'workers':>7}  {'gen wall s':>10}  {'steps/s':>8}  {'ES share':>8}  "
           f"{'wall/(sim/workers)':>18}")
     for w, d in ((1, one), (2, two)):
@@ -173,9 +175,9 @@ def run(quick: bool = False) -> dict[str, float]:
     print(f"    = 2 / (wall/(sim/workers) {results['generation_overhead_ratio']:.3f} x episode "
           f"slowdown {results['episode_slowdown_2workers']:.3f}, the same episode simulated "
           "while the other core simulates too)")
-    print(f"    batches of {2 * pairs + 1} and 3 episodes, each waited for, on 2 workers: at "
-          f"most {episodes}/{rounds} = {episodes / rounds:.3f} (wall/(sim/workers) >= "
-          f"{2 * rounds / episodes:.3f})")
+    print(f"    one batch of {episodes} episodes a generation (its post-evaluation with the next "
+          f"generation's candidates), on 2 workers: at most {episodes}/{rounds} = "
+          f"{episodes / rounds:.3f}")
     print(f"  es_overhead_fraction       {results['es_overhead_fraction']:.4f}  (target < 0.02)")
     print(f"  generation_overhead_ratio  {results['generation_overhead_ratio']:.3f}  "
           "(target <= 1.1)")

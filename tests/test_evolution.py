@@ -143,9 +143,9 @@ def _spy_first_centroid(cfg_overrides: list[str], run_dir: Path) -> tuple[np.nda
     seen: list[np.ndarray] = []
 
     class Spy(Evolution):
-        def _generation(self, pool):
+        def _generation(self, pool, ahead):
             seen.append(self.es.centroid)
-            super()._generation(pool)
+            return super()._generation(pool, ahead)
 
     evo = Spy(settings, run_dir, RunRecorder(run_dir, settings.robot, settings.squash,
                                              dict(settings.body_options)))

@@ -105,7 +105,9 @@ class Timings:
 
     generations: list[float] = field(default_factory=list)
     es: list[float] = field(default_factory=list)
-    episode_seconds: list[float] = field(default_factory=list)  # summed over the generation
+    # simulation seconds of the episodes run during each generation's wall time (with the
+    # post-evaluation overlapped, that includes the next generation's candidates)
+    episode_seconds: list[float] = field(default_factory=list)
 
 
 class Evolution:
@@ -195,8 +197,9 @@ class Evolution:
         spec = EvaluatorSpec(self.s.robot, self.s.squash, self.s.world, self.s.hidden,
                              self.s.action_noise, self.s.task, self.s.body_options)
         with EvaluationPool(spec, self.s.workers) as pool:
+            ahead = None
             while self.steps < self.s.budget_steps:
-                self._generation(pool)
+                ahead = self._generation(pool, ahead)
                 if time.monotonic() - self._last_save >= self.s.checkpoint_seconds:
                     self._save()
             self._save()
@@ -222,35 +225,61 @@ class Evolution:
                            self._collect(g, -2 - e))
                 for e in range(self.s.post_eval_episodes)]
 
-    def _generation(self, pool: EvaluationPool) -> None:
+    def _candidate_tasks(self, g: int, mean: np.ndarray, std: np.ndarray) -> list[EpisodeTask]:
+        """Generation g's episodes: its 2B candidates, then the centroid."""
+        seed = self.s.seed
+        genomes = [*self.es.ask(), self.es.centroid]
+        indices = [*range(len(genomes) - 1), CENTROID]
+        return [self._task(x, mean, std, seed_for(seed, Purpose.EPISODE, g, k),
+                           seed_for(seed, Purpose.ACTION_NOISE, g, k), self._collect(g, k))
+                for k, x in zip(indices, genomes, strict=True)]
+
+    def _generation(self, pool: EvaluationPool,
+                    ahead: list[EpisodeOutcome] | None) -> list[EpisodeOutcome] | None:
+        """Run generation g (its candidate episodes may already be in `ahead`).
+
+        Its post-evaluation goes to the pool together with generation g+1's candidates whenever
+        that cannot change a result: g+1 will surely run (the budget cannot be crossed before)
+        and no post-evaluation episode feeds the normaliser, so g+1's statistics are known. The
+        workers then never wait on a batch of three episodes. Returns g+1's outcomes, if run.
+        """
         t_start = time.monotonic()
-        seed, g = self.s.seed, self.es.generation
+        g = self.es.generation
         t_es = time.perf_counter()
         mean, std = self.normaliser.stats()
         candidates = self.es.ask()
-        es_seconds = time.perf_counter() - t_es
         centroid = self.es.centroid
-        tasks = [self._task(x, mean, std, seed_for(seed, Purpose.EPISODE, g, k),
-                            seed_for(seed, Purpose.ACTION_NOISE, g, k), self._collect(g, k))
-                 for k, x in enumerate(candidates)]
-        tasks.append(self._task(centroid, mean, std, seed_for(seed, Purpose.EPISODE, g, CENTROID),
-                                seed_for(seed, Purpose.ACTION_NOISE, g, CENTROID),
-                                self._collect(g, CENTROID)))
-        outcomes = pool.map(tasks)
+        es_seconds = time.perf_counter() - t_es
+        outcomes = ahead if ahead is not None else pool.map(self._candidate_tasks(g, mean, std))
+        evaluated = [] if ahead is not None else outcomes  # episodes run in this call
         fitness = np.array([o.ret for o in outcomes[:-1]])
         centroid_fit = outcomes[-1].ret
         k_best = len(fitness) - 1 - int(np.argmax(fitness[::-1]))  # ties: the latest index
         from_centroid = centroid_fit > fitness[k_best]
         chosen = centroid if from_centroid else candidates[k_best]
-        post = pool.map(self._post_eval_tasks(chosen, mean, std, g))
-        outcomes += post
-        post_eval = float(np.mean([o.ret for o in post]))
 
         t_es = time.perf_counter()
         self.es.tell(fitness)
-        for o in outcomes:  # in task order: the sum does not depend on the workers
+        for o in outcomes:  # in task order: the sums do not depend on the workers
             self.normaliser.add(o.obs_sum, o.obs_sumsq, o.obs_count)
         es_seconds += time.perf_counter() - t_es
+
+        post_tasks = self._post_eval_tasks(chosen, mean, std, g)
+        reach = (self.steps + sum(o.steps for o in outcomes)
+                 + len(post_tasks) * self.s.world.max_steps)
+        ahead = None
+        if reach < self.s.budget_steps and not any(t.collect for t in post_tasks):
+            next_tasks = self._candidate_tasks(g + 1, *self.normaliser.stats())
+            results = pool.map(post_tasks + next_tasks)
+            post, ahead = results[: len(post_tasks)], results[len(post_tasks):]
+            evaluated = evaluated + results
+        else:
+            post = pool.map(post_tasks)
+            evaluated = evaluated + post
+        for o in post:
+            self.normaliser.add(o.obs_sum, o.obs_sumsq, o.obs_count)
+        outcomes = outcomes + post
+        post_eval = float(np.mean([o.ret for o in post]))
 
         steps = sum(o.steps for o in outcomes)
         self.steps += steps
@@ -278,13 +307,14 @@ class Evolution:
         self.recorder.generation(row)
         self.timings.generations.append(wall)
         self.timings.es.append(es_seconds)
-        self.timings.episode_seconds.append(sum(o.seconds for o in outcomes))
+        self.timings.episode_seconds.append(sum(o.seconds for o in evaluated))
         eta = (self.s.budget_steps - self.steps) / max(row["steps_per_second"], 1e-9)
         log.info("gen %d | steps %d/%d (%.0f%%) | best %.2f mean %.2f | post %.2f (best %.2f) "
                  "| %.0f steps/s | ETA %s", g + 1, self.steps, self.s.budget_steps,
                  100 * min(1.0, self.steps / self.s.budget_steps), row["fitness_best"],
                  row["fitness_mean"], post_eval, self.best.post_eval, row["steps_per_second"],
                  _duration(max(0.0, eta)))
+        return ahead
 
     def _variation(self) -> None:
         """Every `variation_every` steps: mean |change| of brain and body genes since the last
