@@ -42,7 +42,7 @@ def _loop_ratio(sim: Simulator, repeats: int) -> tuple[float, float, float]:
             t0 = time.perf_counter()
             result = sim.run(start, lambda _obs, feed=feed: next(feed))
             t_ours += time.perf_counter() - t0
-            torques = (np.clip(actions[: result.steps], -1, 1) * sim._torque_scale).tolist()
+            torques = (np.clip(actions[: result.steps], -1, 1) * sim.torque_scale).tolist()
             start = sim.reset(genes, seed)
             uid, active, c = start.robot.uid, start.robot.active, sim.client
             t0 = time.perf_counter()

@@ -107,8 +107,8 @@ class Simulator:
         self.client = pb.connect(pb.DIRECT)
         self._dir = tempfile.mkdtemp(prefix="coevolve-body-")
         self._path = os.path.join(self._dir, f"{self.body.robot}.xml")
-        coefs = np.asarray(self.task.motor_coefs) * self.task.power
-        self._torque_scale = coefs
+        # N·m per unit action, per actuated joint
+        self.torque_scale = np.asarray(self.task.motor_coefs) * self.task.power
 
     @property
     def n_obs(self) -> int:
@@ -221,7 +221,7 @@ class Simulator:
         offset = plan.height_offset if s.scale_termination_height else 0.0
         min_height = -math.inf if task.min_height is None else task.min_height + offset
         max_pitch = math.inf if task.max_pitch is None else task.max_pitch
-        scale = [float(x) for x in self._torque_scale]
+        scale = [float(x) for x in self.torque_scale]
         dt, target = s.timestep, s.target_x
         speed_limit, speed_coef = s.joint_speed_limit, s.speed_penalty
         body_limit = s.body_speed_limit
