@@ -39,7 +39,7 @@ import numpy as np
 import pybullet as pb
 
 from coevolve.body import ROBOTS, Body, make_body
-from coevolve.evolution.engine import EvolutionSettings
+from coevolve.evolution.engine import EvolutionSettings, Individual
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
 from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.world import Simulator
@@ -76,12 +76,7 @@ class Run:
 
     dir: Path
     settings: EvolutionSettings
-    brain: np.ndarray
-    body: np.ndarray
-    mean: np.ndarray
-    std: np.ndarray
-    generation: int
-    post_eval: float
+    best: Individual  # best.npz: the best individual by post-evaluation
     final_returns: tuple[float, ...] | None  # final.json's re-test returns, when finished
 
     @property
@@ -133,12 +128,10 @@ def load_run(run_dir: str | Path) -> Run:
     if not best.exists():
         raise RenderError(f"{run_dir}: no best.npz yet (the run has not finished a generation)")
     with np.load(best, allow_pickle=False) as z:
-        arrays = {k: np.array(z[k]) for k in z.files}
+        individual = Individual.from_arrays(z)
     final = run_dir / "final.json"
     returns = tuple(json.loads(final.read_text())["returns"]) if final.exists() else None
-    return Run(run_dir, settings, arrays["brain"], arrays["body_genes"], arrays["norm_mean"],
-               arrays["norm_std"], int(arrays["generation"]), float(arrays["post_eval"]),
-               returns)
+    return Run(run_dir, settings, individual, returns)
 
 
 # --------------------------------------------------------------------------------- camera
@@ -408,7 +401,8 @@ def render_episode(evaluator: Evaluator, run: Run, episode_seed: np.random.SeedS
 
         return on_step
 
-    task = EpisodeTask(run.brain, run.body, run.mean, run.std, episode_seed, noise_seed)
+    task = EpisodeTask(run.best.brain, run.best.body, run.best.mean, run.best.std, episode_seed,
+                       noise_seed)
     with _watching(sim, None if every is None else on_start, max_steps):
         outcome = evaluator(task)
     return Rendered(outcome.ret, outcome.steps, frames, (every or 1) * sim.settings.timestep,
@@ -564,10 +558,10 @@ def _render(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else run.dir / "render"
     s = run.settings
     print(f"render: {run.dir}: {s.robot} {s.condition} seed {s.seed}, best individual of "
-          f"generation {run.generation} (post-evaluation {run.post_eval!r})")
+          f"generation {run.best.generation} (post-evaluation {run.best.post_eval!r})")
     t0 = time.perf_counter()
     body = make_body(s.robot, s.squash, **dict(s.body_options))
-    body_png = save_png(render_bodies([(body, run.body)], args.size)[0], out / "body.png")
+    body_png = save_png(render_bodies([(body, run.best.body)], args.size)[0], out / "body.png")
     print(f"render: best body -> {body_png} ({time.perf_counter() - t0:.2f} s)")
 
     evaluator = Evaluator(run.spec)
@@ -611,13 +605,13 @@ def _compare(args: argparse.Namespace, run: Run, returns: list[float]) -> int:
         return 0 if same else 1
     n = run.settings.post_eval_episodes
     if len(returns) < n:
-        print(f"render: stored post_eval {run.post_eval!r} is the mean of {n} episodes; "
+        print(f"render: stored post_eval {run.best.post_eval!r} is the mean of {n} episodes; "
               f"--episodes {n} renders them all and compares")
         return 0
     mean = float(np.mean(returns[:n]))
-    same = mean == run.post_eval
+    same = mean == run.best.post_eval
     print(f"render: mean of the {n} post-evaluation episodes {mean!r} vs best.npz post_eval "
-          f"{run.post_eval!r}: " + ("equal" if same else "DIFFERENT"))
+          f"{run.best.post_eval!r}: " + ("equal" if same else "DIFFERENT"))
     if not same:
         print("render: the episodes do not reproduce the run: was it made by another version "
               "of the code (provenance.json git)?", file=sys.stderr)

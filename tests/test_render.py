@@ -80,10 +80,10 @@ def test_on_step_hook_sees_every_step_and_changes_nothing(run_dir):
         plain = render.render_episode(ev, r, world, noise, every=None)
         calls: list[int] = []
         sim: Simulator = ev.sim
-        start = sim.reset(r.body, world)
+        start = sim.reset(r.best.body, world)
         from coevolve.brain import Policy
 
-        policy = Policy(ev.network, r.brain, r.mean, r.std, noise_seed=noise,
+        policy = Policy(ev.network, r.best.brain, r.best.mean, r.best.std, noise_seed=noise,
                         action_noise_std=r.spec.action_noise, max_steps=r.spec.world.max_steps)
         hooked = sim.run(start, policy, on_step=calls.append)
     finally:
