@@ -219,6 +219,10 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
         if source is not None:
             prov["source"] = {k: source[k] for k in ("dir", "commit", "squash")}
             write_json(run_dir / "provenance.json", prov)
+            if source["squash"] != resolved["body"]["squash"]:
+                log.info("the body is squashed with %s, as in its source %s (body.squash=%s "
+                         "does not apply to a pre-evolved body)", source["squash"],
+                         source["dir"], resolved["body"]["squash"])
         settings = settings_from(resolved, source)
         recorder = RunRecorder(run_dir, settings.robot, settings.squash,
                                dict(settings.body_options))
