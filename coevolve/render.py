@@ -344,7 +344,6 @@ class Rendered:
     steps: int
     frames: list[np.ndarray]
     frame_seconds: float  # simulated time between frames
-    render_seconds: float  # wall time spent drawing (not simulating)
     masks: list[np.ndarray] | None = None  # robot pixels per frame, when asked for
 
 
@@ -379,7 +378,6 @@ def render_episode(evaluator: Evaluator, run: Run, episode_seed: np.random.SeedS
     c = sim.client
     frames: list[np.ndarray] = []
     robot_masks: list[np.ndarray] = []
-    clock = [0.0]
 
     def on_start(start) -> Callable[[int], None]:
         uid, plane, links = start.robot.uid, start.robot.plane, start.robot.links
@@ -389,7 +387,6 @@ def render_episode(evaluator: Evaluator, run: Run, episode_seed: np.random.SeedS
         def on_step(n: int) -> None:
             if n % every:
                 return
-            t = time.perf_counter()
             states = pb.getLinkStates(uid, links, computeForwardKinematics=1,
                                       physicsClientId=c)
             x = sum(s[0][0] for s in states) / len(states)
@@ -397,7 +394,6 @@ def render_episode(evaluator: Evaluator, run: Run, episode_seed: np.random.SeedS
             frames.append(rgb)
             if mask is not None:
                 robot_masks.append(mask)
-            clock[0] += time.perf_counter() - t
 
         return on_step
 
@@ -406,7 +402,7 @@ def render_episode(evaluator: Evaluator, run: Run, episode_seed: np.random.SeedS
     with _watching(sim, None if every is None else on_start, max_steps):
         outcome = evaluator(task)
     return Rendered(outcome.ret, outcome.steps, frames, (every or 1) * sim.settings.timestep,
-                    clock[0], robot_masks if masks else None)
+                    robot_masks if masks else None)
 
 
 # ---------------------------------------------------------------------------------- writing

@@ -17,10 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from coevolve.records import WALL_CLOCK_COLUMNS
+
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 PYTHON = sys.executable
-WALL_CLOCK = ("wall_time", "steps_per_second")
+WALL_CLOCK = WALL_CLOCK_COLUMNS
 
 # small ES for fast tests: 2·5 candidates + centroid + 3 post-evaluation episodes per generation
 SMALL = ("es.pairs=5",)

@@ -77,13 +77,18 @@ def test_extreme_genes_give_a_loadable_robot(robot, client, tmp_path):
         assert n_active == TASKS[robot].n_actions
 
 
-def test_zero_gene_walker_is_walker2d_xml(client, tmp_path):
-    uid = load(client, make_body("walker").mjcf(np.zeros(14)), tmp_path)
-    ours = links(client, uid)
+def ours_and_reference(client: int, tmp_path, robot: str, reference_file: str):
+    """Links of the zero-gene body and of pybullet_data's hand-designed file."""
+    body = make_body(robot)
+    ours = links(client, load(client, body.mjcf(body.zeros()), tmp_path))
     pb.resetSimulation(physicsClientId=client)
-    ref_uid = pb.loadMJCF(os.path.join(pybullet_data.getDataPath(), "mjcf/walker2d.xml"),
+    ref_uid = pb.loadMJCF(os.path.join(pybullet_data.getDataPath(), "mjcf", reference_file),
                           physicsClientId=client)[0]
-    reference = links(client, ref_uid)
+    return ours, links(client, ref_uid)
+
+
+def test_zero_gene_walker_is_walker2d_xml(client, tmp_path):
+    ours, reference = ours_and_reference(client, tmp_path, "walker", "walker2d.xml")
     assert ours.keys() == reference.keys()
     for name, ref in reference.items():
         mine = ours[name]
@@ -95,12 +100,7 @@ def test_zero_gene_walker_is_walker2d_xml(client, tmp_path):
 
 def test_zero_gene_cheetah_matches_half_cheetah_xml(client, tmp_path):
     """Joint pivots and limits equal; total mass within 1 % (38.35 vs 38.19 kg)."""
-    uid = load(client, make_body("cheetah").mjcf(np.zeros(34)), tmp_path)
-    ours = links(client, uid)
-    pb.resetSimulation(physicsClientId=client)
-    ref_uid = pb.loadMJCF(os.path.join(pybullet_data.getDataPath(), "mjcf/half_cheetah.xml"),
-                          physicsClientId=client)[0]
-    reference = links(client, ref_uid)
+    ours, reference = ours_and_reference(client, tmp_path, "cheetah", "half_cheetah.xml")
     hinges = [n for n, i in reference.items() if i["joint"] in
               ("bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot")]
     assert len(hinges) == 6

@@ -39,7 +39,7 @@ from coevolve.config import plain
 from coevolve.evolution import engine
 from coevolve.evolution.engine import Evolution
 from coevolve.evolution.seeds import Purpose, seed_for
-from coevolve.records import GENERATION_COLUMNS, VARIATION_COLUMNS, RunRecorder
+from coevolve.records import GENERATION_COLUMNS, VARIATION_COLUMNS, WALL_CLOCK_COLUMNS, RunRecorder
 from coevolve.runner import RunError, load_source, settings_from
 
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
@@ -372,9 +372,9 @@ def test_every_episode_counts_and_the_run_stops_after_the_generation_crossing_th
     assert column(more, "steps", int) == steps[:3]
     # the budget changes where the run stops, nothing before
     for short in (exact, more):
-        assert [{k: v for k, v in r.items() if k not in ("wall_time", "steps_per_second")}
+        assert [{k: v for k, v in r.items() if k not in WALL_CLOCK_COLUMNS}
                 for r in short] == [{k: v for k, v in r.items()
-                                     if k not in ("wall_time", "steps_per_second")}
+                                     if k not in WALL_CLOCK_COLUMNS}
                                     for r in rows[:len(short)]]
 
 

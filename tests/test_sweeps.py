@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coevolve.records import WALL_CLOCK_COLUMNS
+
 pytestmark = pytest.mark.slow
 
 GRID = ("robot=walker,cheetah", "condition=fixed,coevolving", "seed=0,1")
@@ -25,7 +27,7 @@ GRID = ("robot=walker,cheetah", "condition=fixed,coevolving", "seed=0,1")
 FAST = ("budget=smoke", "evaluation.workers=1", "es.pairs=5")
 RUN_FILES = (".hydra/config.yaml", ".hydra/overrides.yaml", "provenance.json", "generations.csv",
              "variation.csv", "best.npz", "best_body.json", "final.json", "checkpoint.npz")
-WALL_CLOCK = ("wall_time", "steps_per_second")
+WALL_CLOCK = WALL_CLOCK_COLUMNS
 OUTER_TIMEOUT = 180  # a hang must fail the test, not CI
 
 

@@ -51,9 +51,8 @@ class _Robot:
     active: list[int]
     links: list[int]
     torso: int  # position of the torso link within `links`
-    contact: np.ndarray  # link index per observed contact flag
+    contact: list[int]  # link index per observed contact flag (the chains' elements)
     fall: frozenset[int]
-    elements: list[int]  # position within `links` of each contact link (chains' speed penalty)
     mid: np.ndarray
     inv_half_range: np.ndarray  # 0 where the range has zero width (locked joint)
     locked: np.ndarray
@@ -185,9 +184,8 @@ class Simulator:
         links = list(range(n))
         return _Robot(
             uid=uid, plane=plane, active=active, links=links, torso=link_of["torso"],
-            contact=np.array([link_of[name] for name in self.task.contact_links]),
+            contact=[link_of[name] for name in self.task.contact_links],
             fall=frozenset(link_of[name] for name in self.task.fall_links),
-            elements=[link_of[name] for name in self.task.contact_links],
             mid=(lo + hi) / 2.0, inv_half_range=inv_half, locked=locked)
 
     # ------------------------------------------------------------------------------ episode
@@ -225,9 +223,9 @@ class Simulator:
         dt, target = s.timestep, s.target_x
         speed_limit, speed_coef = s.joint_speed_limit, s.speed_penalty
         body_limit = s.body_speed_limit
-        contact_links = [int(x) for x in r.contact]
+        contact_links = r.contact
         fall = r.fall
-        elements = r.elements if task.body_speed_penalty else []
+        elements = contact_links if task.body_speed_penalty else []
         limit_penalty, floor_penalty, energy_coef = (
             task.limit_penalty, task.floor_penalty, task.energy_coef)
         energy_from_output = s.energy_from == "output"
