@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 PYTHON ?= python3.11
 SWEEPS ?=
 
-.PHONY: install test lint bench demo paper figures slurm-install slurm-up slurm-down clean
+.PHONY: install test lint bench demo paper figures study-decay study slurm-install slurm-up slurm-down clean
 
 install: ## create .venv and install coevolve with its dev extra
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make install PYTHON=...)"; exit 1; }
@@ -40,6 +40,20 @@ paper: ## the whole campaign at paper budget (1e8 steps per run): 200 runs, days
 	$(PY) -m coevolve -m robot=walker,cheetah,chain7,chain13 condition=pre_evolved \
 		condition.source_sweep=multirun/paper seed='$(SEEDS)' budget=paper $(LAUNCHER)
 	$(MAKE) figures SWEEPS=multirun/paper
+
+# The reproduction study (docs/results.md), committed under results/. Each target resumes where it
+# stopped; run it at low priority: nice -n 19 make study-decay
+RESULTS ?= results
+DECAY_STEPS ?= 2000000
+
+study-decay: ## study step 1: L1 vs L2 weight decay; walker fixed/co-evolving, seeds 0-4, 2e6 steps
+	$(MAKE) -j2 study-decay-l1 study-decay-l2
+
+# one sweep per decay, side by side, one run at a time each on one core (no worker messages)
+study-decay-%:
+	$(PY) -m coevolve -m robot=walker condition=fixed,coevolving seed='range(5)' budget=study \
+		budget.steps=$(DECAY_STEPS) es.decay=$* evaluation.workers=1 \
+		hydra.sweep.dir=$(RESULTS)/decay/$*
 
 figures: ## statistics, figures and report.md from sweeps (SWEEPS="dir ..."; default multirun/paper if present, else multirun/demo)
 	$(PY) -m analysis $(or $(SWEEPS),$(wildcard multirun/paper),multirun/demo) --out figures

@@ -322,4 +322,9 @@ def group_warnings(runs: pd.DataFrame) -> list[str]:
         if len(budgets) > 1:
             shown = ", ".join(f"{b:.4g}" for b in sorted(budgets))
             out.append(f"{name}: runs have different budgets ({shown} steps)")
+    seeding = runs["seeding"] if "seeding" in runs else pd.Series("paired", index=runs.index)
+    for robot, paired in runs[seeding.fillna("paired").ne("independent")].groupby("robot"):
+        out.append(f"{robot}: {len(paired)} runs share their seeds' random draws across "
+                   "conditions (seeding=paired, or made before seeding existed); the tests "
+                   "treat the conditions as independent samples")
     return out

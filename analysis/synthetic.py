@@ -41,6 +41,7 @@ def _config(robot: str, condition: str, seed: int, budget_steps: int, extra: Map
             "pre_evolved_source": "multirun/x/best.npz" if condition == "pre_evolved" else None,
         },
         "seed": int(seed),
+        "seeding": "independent",
         "budget": {"steps": int(budget_steps)},
         "es": {"sigma": 0.02, "lr": 0.01, "batch_size": 20, "weight_decay": {"kind": "l1"}},
         "post_eval": {"episodes": 3},

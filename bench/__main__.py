@@ -9,10 +9,13 @@ import platform
 import time
 from pathlib import Path
 
-SECTIONS = ("world_bench", "es_bench", "evolution_bench", "analysis_bench")
+from coevolve import numerics
+
+SECTIONS = ("world_bench", "es_bench", "evolution_bench", "analysis_bench", "numerics_bench")
 
 
 def main() -> None:
+    numerics.ensure_pinned()  # measure what runs compute with
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke check)")
     parser.add_argument("--only", nargs="*", choices=SECTIONS, help="run only these sections")

@@ -16,6 +16,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from coevolve import numerics
 from coevolve.config import register, typed
 
 log = logging.getLogger("coevolve")
@@ -63,5 +64,6 @@ def saved_config_args(argv: list[str]) -> list[str]:
 
 
 if __name__ == "__main__":
+    numerics.ensure_pinned()  # re-executes under CPU-independent numerics, before any result
     sys.argv = saved_config_args(sys.argv)
     main()

@@ -43,6 +43,11 @@ class Energy(Enum):
     output = "output"
 
 
+class Seeding(Enum):
+    independent = "independent"  # the seed salted with the condition: independent samples
+    paired = "paired"  # the released code: seed s shared by every condition
+
+
 @dataclass
 class RobotConfig:
     name: str = MISSING  # one of ROBOTS (a plain string: it names run directories)
@@ -123,6 +128,7 @@ class Config:
     condition: ConditionConfig = MISSING
     budget: BudgetConfig = MISSING
     seed: int = 0
+    seeding: Seeding = Seeding.independent
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
     es: ESConfig = field(default_factory=ESConfig)
     brain: BrainConfig = field(default_factory=BrainConfig)

@@ -18,8 +18,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-PACKAGES = ("numpy", "pybullet", "hydra-core", "omegaconf", "scipy", "pandas", "seaborn",
-            "matplotlib", "coevolve")
+PACKAGES = ("numpy", "pybullet", "threadpoolctl", "hydra-core", "omegaconf", "scipy", "pandas",
+            "seaborn", "matplotlib", "coevolve")
 
 
 def now() -> str:

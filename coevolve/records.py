@@ -5,6 +5,7 @@ This is the only writer of the files that `analysis/` reads.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ GENERATION_COLUMNS = (
     "body_gene_abs_mean", "wall_time", "steps_per_second",
 )
 WALL_CLOCK_COLUMNS = ("wall_time", "steps_per_second")
+FINAL, FINAL_HISTORY = "final.json", "final_history.json"
 VARIATION_COLUMNS = ("steps", "control_variation", "body_variation",
                      "control_variation_centroid", "body_variation_centroid")
 
@@ -84,4 +86,18 @@ class RunRecorder:
         })
 
     def final(self, result: dict[str, object]) -> None:
-        write_json(self.dir / "final.json", result)
+        write_json(self.dir / FINAL, result)
+
+    @staticmethod
+    def supersede_final_in(run_dir: Path) -> None:
+        """Before a finished run is extended: its final.json joins final_history.json (the
+        re-tests at earlier budgets, oldest first), and the run has no final until its new end.
+        Safe to repeat after a kill: a final already in the history is not added twice."""
+        path, history_path = Path(run_dir) / FINAL, Path(run_dir) / FINAL_HISTORY
+        if not path.exists():
+            return
+        final = json.loads(path.read_text())
+        history = json.loads(history_path.read_text()) if history_path.exists() else []
+        if final not in history:
+            write_json(history_path, [*history, final])
+        path.unlink()

@@ -501,7 +501,7 @@ def parser() -> argparse.ArgumentParser:
 
 def _seeds(args: argparse.Namespace, run: Run) -> list[tuple[str, np.random.SeedSequence,
                                                               np.random.SeedSequence]]:
-    s = run.settings.seed
+    s = run.settings.stream
     if args.seed is not None:
         return [(f"world seed SeedSequence([{args.seed}, {e}]), noise seed "
                  f"SeedSequence([{args.seed}, {e}, 1])",
@@ -509,7 +509,7 @@ def _seeds(args: argparse.Namespace, run: Run) -> list[tuple[str, np.random.Seed
                  np.random.SeedSequence([args.seed, e, 1])) for e in range(args.episodes)]
     purpose, name = ((Purpose.FINAL_TEST, "final re-test") if args.final
                      else (Purpose.POST_EVAL, "post-evaluation"))
-    return [(f"{name} episode {e}: seeds seed_for({s}, {purpose.name}, {e}[, 1])",
+    return [(f"{name} episode {e}: seeds seed_for({list(s)}, {purpose.name}, {e}[, 1])",
              seed_for(s, purpose, e), seed_for(s, purpose, e, 1)) for e in range(args.episodes)]
 
 

@@ -22,12 +22,12 @@ import numpy as np
 from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
 
-from coevolve import provenance
+from coevolve import numerics, provenance
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, validate
 from coevolve.evolution.engine import CHECKPOINT, Evolution, EvolutionSettings
 from coevolve.evolution.es import ESSettings
 from coevolve.files import write_json
-from coevolve.records import RunRecorder
+from coevolve.records import FINAL, RunRecorder
 from coevolve.world import TASKS, WorldSettings
 
 log = logging.getLogger("coevolve")
@@ -65,7 +65,7 @@ def settings_from(cfg: dict[str, Any], source: dict[str, Any] | None = None) -> 
         squash=source["squash"] if source else cfg["body"]["squash"],
         world=WorldSettings(**cfg["world"]),
         source_body=tuple(source["genes"]) if source else None,
-        task=task, body_options=body_options(robot))
+        task=task, body_options=body_options(robot), seeding=cfg["seeding"])
 
 
 # ------------------------------------------------------------------------------- pre-evolved
@@ -111,6 +111,10 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
 
 
 # ---------------------------------------------------------------------------------- the run
+# how far a run goes, not what it computes: a larger budget extends the same run
+BUDGET_KEYS = ("budget.steps", "budget.name")
+
+
 def _differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
     keys = sorted(set(old) | set(new))
     out = []
@@ -119,9 +123,30 @@ def _differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> 
         a, b = old.get(k), new.get(k)
         if isinstance(a, dict) and isinstance(b, dict):
             out += _differences(a, b, key + ".")
-        elif a != b and key not in NON_RESULT_KEYS:
+        elif a != b and key not in NON_RESULT_KEYS + BUDGET_KEYS:
             out.append(f"{key}: {a!r} -> {b!r}")
     return out
+
+
+def _budget_rule(run_dir: Path, prov: dict[str, Any], budget: int) -> str:
+    """What `budget` means for the run in `run_dir`: "same" (the budget it has), "done" (it is
+    finished and a run to `budget` ends at its last generation too), "extend" (its budget
+    changes and it goes on). Refused when a run to `budget` would have stopped before the last
+    generation it has already done."""
+    steps = _steps(run_dir)
+    reached = steps[-2] if len(steps) > 1 else 0  # a run to more than this ends at steps[-1]
+    recorded = prov.get("budget_steps")
+    if budget <= reached and budget != recorded:
+        raise RunError(f"budget.steps={budget} is below the {reached} steps {run_dir} had done "
+                       f"before its last generation (its budget: {recorded}); a run's budget "
+                       "can only grow. Choose another directory for a shorter run "
+                       "(hydra.run.dir=... or hydra.sweep.dir=...).")
+    if budget == recorded:
+        return "same"
+    finished = prov.get("status") == "finished" and (run_dir / FINAL).exists()
+    if finished and steps and budget <= steps[-1]:
+        return "done"
+    return "extend"
 
 
 def _restore_hydra_record(run_dir: Path, prov: dict[str, Any]) -> None:
@@ -185,12 +210,13 @@ def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None) -> d
             raise RunError(f"{run_dir} holds another experiment; not touching it. Differences: "
                            + "; ".join(diffs) + ". Choose another directory "
                            "(hydra.run.dir=... or hydra.sweep.dir=...).")
-        if prov.get("status") == "finished" and (run_dir / "final.json").exists():
+        budget = _budget_rule(run_dir, prov, resolved["budget"]["steps"])
+        if prov.get("status") == "finished" and budget != "extend" and (run_dir / FINAL).exists():
             _restore_hydra_record(run_dir, prov)
             log.info("%s is already finished (%s steps); nothing to do", run_dir,
                      prov.get("steps_done"))
             return {"status": "already finished", "started_as": None,
-                    "final": json.loads((run_dir / "final.json").read_text())}
+                    "final": json.loads((run_dir / FINAL).read_text())}
     with _exclusive(run_dir):
         return _run(resolved, run_dir, prov, list(overrides or []))
 
@@ -198,17 +224,39 @@ def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None) -> d
 def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
          overrides: list[str]) -> dict[str, Any]:
     started_as = "new" if prov is None else "resumed"
+    computes_with = numerics.state()
+    for problem in numerics.problems(computes_with):
+        log.warning("results of this run may depend on this CPU: %s", problem)
+    if prov is not None and prov.get("numerics") is not None:
+        changed = numerics.differences(prov["numerics"], computes_with)
+        if changed:
+            log.warning("%s resumes with other numerics than it started with, so its next rows "
+                        "may differ from an uninterrupted run's: %s", run_dir, "; ".join(changed))
     if prov is None:
         prov = {"status": "running", "error": None, "robot": resolved["robot"]["name"],
                 "condition": resolved["condition"]["name"], "seed": resolved["seed"],
                 "budget_steps": resolved["budget"]["steps"], "steps_done": 0,
                 "git": provenance.git_state(), "packages": provenance.packages(),
-                **provenance.machine(), "started": provenance.now(), "ended": None,
+                **provenance.machine(), "numerics": computes_with,
+                "started": provenance.now(), "ended": None,
                 "config": resolved, "overrides": overrides, "resumes": [], "source": None}
     else:
+        budget = resolved["budget"]["steps"]
+        if _budget_rule(run_dir, prov, budget) == "extend":
+            if prov.get("status") == "finished":
+                started_as = "extended"
+            log.info("%s: budget %s -> %d steps (%d done)", run_dir, prov.get("budget_steps"),
+                     budget, _steps_done(run_dir))
+            prov["extensions"] = [*prov.get("extensions", []), {
+                "at": provenance.now(), "from_budget": prov.get("budget_steps"),
+                "to_budget": budget, "steps_done": _steps_done(run_dir),
+                "was_finished": prov.get("status") == "finished", "git": provenance.git_state()}]
+            prov["budget_steps"] = budget
+            prov["config"] = {**prov["config"], "budget": resolved["budget"]}
+            RunRecorder.supersede_final_in(run_dir)  # the run goes on past its old end
         prov["resumes"] = [*prov.get("resumes", []), {
             "at": provenance.now(), "git": provenance.git_state(), **provenance.machine(),
-            "overrides": overrides}]
+            "numerics": computes_with, "overrides": overrides}]
         prov |= {"status": "running", "error": None, "ended": None}
         _restore_hydra_record(run_dir, prov)
     write_json(run_dir / "provenance.json", prov)
@@ -228,9 +276,9 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
                                dict(settings.body_options))
         final = Evolution(settings, run_dir, recorder).run()
         if final is None:  # the checkpoint says finished: killed before provenance said so
-            if not (run_dir / "final.json").exists():
+            if not (run_dir / FINAL).exists():
                 raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing")
-            final = json.loads((run_dir / "final.json").read_text())
+            final = json.loads((run_dir / FINAL).read_text())
     except BaseException as err:
         error = f"{type(err).__name__}: {err}"
         if not isinstance(err, Exception):  # Ctrl-C, or submitit requeuing a timed-out job
@@ -244,15 +292,27 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
     return {"status": "finished", "started_as": started_as, "final": final}
 
 
-def _steps_done(run_dir: Path) -> int:
+def _steps(run_dir: Path) -> list[int]:
+    """The cumulative steps of every complete generations.csv row."""
     path = run_dir / "generations.csv"
     if not path.exists():
-        return 0
-    lines = [line for line in path.read_text().splitlines() if line]
-    try:
-        return int(lines[-1].split(",")[1]) if len(lines) > 1 else 0
-    except (IndexError, ValueError):
-        return 0
+        return []
+    text = path.read_text()
+    lines = text.split("\n")[1:]
+    if text and not text.endswith("\n"):
+        lines = lines[:-1]  # cut mid-write
+    out = []
+    for line in lines:
+        try:
+            out.append(int(line.split(",")[1]))
+        except (IndexError, ValueError):
+            continue
+    return out
+
+
+def _steps_done(run_dir: Path) -> int:
+    steps = _steps(run_dir)
+    return steps[-1] if steps else 0
 
 
 __all__ = ["ConfigError", "RunError", "load_source", "run", "settings_from"]

@@ -1,5 +1,5 @@
-"""What a sweep ends with: what each of its jobs did (ran, resumed, already finished, failed and
-why), then the state of every run under the sweep directory.
+"""What a sweep ends with: what each of its jobs did (ran, resumed, extended to a larger budget,
+already finished, failed and why), then the state of every run under the sweep directory.
 
 Each job reports to `<sweep dir>/.jobs/<job number>.json` from wherever it ran (this process,
 a joblib worker, a Slurm node), so the summary sees failures that left nothing in their run
@@ -52,7 +52,8 @@ def _job_outcome(record: dict[str, Any]) -> str:
         return "failed"
     if record["status"] == "already finished":
         return "already finished"
-    return {"new": "ran", "resumed": "resumed"}.get(record.get("started_as"), "ran")
+    return {"new": "ran", "resumed": "resumed", "extended": "extended"}.get(
+        record.get("started_as"), "ran")
 
 
 def summarise(sweep_dir: Path, jobs: list[dict[str, Any]] | None = None,
@@ -65,7 +66,7 @@ def summarise(sweep_dir: Path, jobs: list[dict[str, Any]] | None = None,
     lines: list[str] = []
     failed_jobs = 0
     if jobs is not None:
-        order = ("ran", "resumed", "already finished", "failed")
+        order = ("ran", "resumed", "extended", "already finished", "failed")
         counts = {k: 0 for k in order}
         for j in jobs:
             counts[_job_outcome(j)] += 1

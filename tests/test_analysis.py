@@ -331,6 +331,13 @@ def test_duplicate_seeds_mixed_versions_and_dirty_are_warned(tmp_path):
     assert clean == []
 
 
+def test_runs_that_share_seeds_across_conditions_are_warned(tmp_path):
+    write_sweep(tmp_path, robots=["walker"], conditions=["fixed", "coevolving"], seeds=[0, 1],
+                n_generations=5, config_extra={"seeding": "paired"})
+    [w] = load.select(load.load([tmp_path])).warnings
+    assert w.startswith("walker: 4 runs share their seeds' random draws across conditions")
+
+
 def test_identity_falls_back_to_provenance_and_missing_dir_is_an_error(tmp_path):
     run = write_run(tmp_path / "x" / "seed_7", robot="cheetah", condition="fixed", seed=7,
                     n_generations=5)

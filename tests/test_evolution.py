@@ -38,7 +38,7 @@ from coevolve.brain import Network
 from coevolve.config import plain
 from coevolve.evolution import engine
 from coevolve.evolution.engine import Evolution
-from coevolve.evolution.seeds import Purpose, seed_for
+from coevolve.evolution.seeds import Purpose, run_stream, seed_for
 from coevolve.records import GENERATION_COLUMNS, VARIATION_COLUMNS, WALL_CLOCK_COLUMNS, RunRecorder
 from coevolve.runner import RunError, load_source, settings_from
 
@@ -113,7 +113,7 @@ def test_same_seed_same_run_other_seed_other_run(smoke, tmp_path):
 def test_results_do_not_depend_on_the_number_of_workers(tmp_path, normaliser_fraction):
     # several generations of uneven episode lengths (walker episodes end when it falls), so the
     # workers finish out of order; with 0.2 about a fifth of the episodes feed the normaliser
-    over = ["robot=walker", "condition=coevolving", "seed=3", "budget.steps=2000", *SMALL,
+    over = ["robot=walker", "condition=coevolving", "seed=3", "budget.steps=3000", *SMALL,
             f"brain.normaliser_fraction={normaliser_fraction}", "run.variation_every=1000"]
     dirs = {}
     for workers in (1, 2, 3):
@@ -183,10 +183,40 @@ def test_pre_evolved_freezes_the_source_body_and_starts_a_fresh_brain(tmp_path, 
     # the brain is fresh: the first centroid is the seed's initial brain, not the source's best
     first, evo = _spy_first_centroid([*pre_over, "budget.steps=1"], tmp_path / "spy")
     net = Network(evo.network.n_in, evo.network.n_out, evo.s.hidden)
-    fresh = net.init_params(np.random.default_rng(seed_for(0, Purpose.BRAIN_INIT)))
+    fresh = net.init_params(np.random.default_rng(seed_for(evo.s.stream, Purpose.BRAIN_INIT)))
     assert first.shape == (net.n_params,)  # only the brain evolves
     assert np.array_equal(first, fresh)
     assert np.abs(first - src_best["brain"]).max() > 1e-3
+
+
+# ---------------------------------------------------------------- seeds across conditions
+def test_conditions_with_one_seed_share_no_draw_unless_paired(tmp_path):
+    """The tests compare conditions as independent samples: by default a seed's fixed and
+    co-evolving runs start from different networks and face different episodes."""
+    first = {}
+    for seeding in ("independent", "paired"):
+        for condition in ("fixed", "coevolving"):
+            over = ["robot=walker", f"condition={condition}", "seed=4", "budget.steps=1",
+                    f"seeding={seeding}", *SMALL]
+            centroid, evo = _spy_first_centroid(over, tmp_path / f"{seeding}_{condition}")
+            first[seeding, condition] = centroid[: evo.genome.n_brain], evo.s.stream
+    (f_brain, f_stream), (c_brain, c_stream) = first["independent", "fixed"], first[
+        "independent", "coevolving"]
+    assert f_stream != c_stream and not np.array_equal(f_brain, c_brain)
+    assert seed_for(f_stream, Purpose.EPISODE, 0, 0).generate_state(4).tolist() != seed_for(
+        c_stream, Purpose.EPISODE, 0, 0).generate_state(4).tolist()
+    (pf_brain, pf_stream), (pc_brain, pc_stream) = first["paired", "fixed"], first[
+        "paired", "coevolving"]
+    assert pf_stream == pc_stream == (4,) and np.array_equal(pf_brain, pc_brain)
+
+
+def test_condition_salts_never_change():
+    """Every committed result depends on these words: changing one is a new experiment."""
+    assert [run_stream(7, c) for c in ("fixed", "coevolving", "pre_evolved")] == [
+        (7, 1), (7, 2), (7, 3)]
+    assert run_stream(7, "coevolving", "paired") == (7,)
+    with pytest.raises(ValueError, match="seeding 'crossed' is not allowed"):
+        run_stream(7, "fixed", "crossed")  # type: ignore[arg-type]
 
 
 def _finished_source(tmp_path: Path, robot: str = "walker", condition: str = "coevolving") -> Path:
@@ -343,7 +373,7 @@ def _counted_run(run_dir: Path, budget: int, monkeypatch) -> list[dict[str, str]
     CountingPool.batches = []
     monkeypatch.setattr(engine, "EvaluationPool", CountingPool)
     run_inprocess(run_dir, ["robot=walker", "condition=coevolving", f"budget.steps={budget}",
-                            "es.pairs=4", "evaluation.post_eval_episodes=2",
+                            "seed=3", "es.pairs=4", "evaluation.post_eval_episodes=2",
                             "evaluation.final_episodes=4"])
     return generations(run_dir)
 

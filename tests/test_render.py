@@ -76,7 +76,8 @@ def test_on_step_hook_sees_every_step_and_changes_nothing(run_dir):
     r = render.load_run(run_dir)
     ev = Evaluator(r.spec)
     try:
-        world, noise = seed_for(0, Purpose.POST_EVAL, 0), seed_for(0, Purpose.POST_EVAL, 0, 1)
+        world, noise = (seed_for(r.settings.stream, Purpose.POST_EVAL, 0),
+                        seed_for(r.settings.stream, Purpose.POST_EVAL, 0, 1))
         plain = render.render_episode(ev, r, world, noise, every=None)
         calls: list[int] = []
         sim: Simulator = ev.sim
@@ -97,8 +98,9 @@ def test_episode_frames_are_the_size_asked_not_blank_and_move(run_dir):
     r = render.load_run(run_dir)
     ev = Evaluator(r.spec)
     try:
-        out = render.render_episode(ev, r, seed_for(0, Purpose.POST_EVAL, 0),
-                                    seed_for(0, Purpose.POST_EVAL, 0, 1), size=SMALL, every=2,
+        out = render.render_episode(ev, r, seed_for(r.settings.stream, Purpose.POST_EVAL, 0),
+                                    seed_for(r.settings.stream, Purpose.POST_EVAL, 0, 1),
+                                    size=SMALL, every=2,
                                     max_steps=30, masks=True)
     finally:
         ev.close()

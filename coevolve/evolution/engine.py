@@ -31,7 +31,7 @@ from coevolve.evolution.evaluation import (
     EvaluatorSpec,
 )
 from coevolve.evolution.genome import Genome
-from coevolve.evolution.seeds import CENTROID, Purpose, chance, seed_for
+from coevolve.evolution.seeds import CENTROID, Purpose, Seeding, chance, run_stream, seed_for
 from coevolve.files import write_npz
 from coevolve.world import TASKS, Task, WorldSettings
 
@@ -59,6 +59,7 @@ class EvolutionSettings:
     source_body: tuple[float, ...] | None = None  # pre_evolved: the frozen body genes
     task: Task | None = None  # None: the robot's default task
     body_options: tuple[tuple[str, float], ...] = ()  # the body's variation ranges
+    seeding: Seeding = "independent"  # salt the seed with the condition, or share it ("paired")
 
     def __post_init__(self) -> None:
         if self.budget_steps <= 0:
@@ -67,6 +68,12 @@ class EvolutionSettings:
             raise ValueError(f"evaluation.workers is {self.workers}; it must be >= 1")
         if self.robot not in TASKS:
             raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(TASKS)}")
+        run_stream(self.seed, self.condition, self.seeding)  # refuses an unknown seeding
+
+    @property
+    def stream(self) -> tuple[int, ...]:
+        """The entropy words every random draw of this run starts with."""
+        return run_stream(self.seed, self.condition, self.seeding)
 
 
 @dataclass
@@ -128,10 +135,11 @@ class Evolution:
 
     # ------------------------------------------------------------------------------- state
     def _fresh(self) -> None:
-        rng = np.random.default_rng(seed_for(self.s.seed, Purpose.BRAIN_INIT))
+        rng = np.random.default_rng(seed_for(self.s.stream, Purpose.BRAIN_INIT))
         x0 = self.genome.initial(self.network.init_params(rng))
         es = self.s.es
-        self.es = OpenAIES(x0, seed=self.s.seed, pairs=es.pairs, sigma=es.sigma,
+        stream = self.s.stream
+        self.es = OpenAIES(x0, seed=stream[0], salt=stream[1:], pairs=es.pairs, sigma=es.sigma,
                            stepsize=es.stepsize, beta1=es.beta1, beta2=es.beta2,
                            epsilon=es.epsilon, weight_decay=es.weight_decay, decay=es.decay)
         self.normaliser = Normaliser(self.network.n_in)
@@ -183,11 +191,16 @@ class Evolution:
         checkpoint = self.state_dir / CHECKPOINT
         if checkpoint.exists():
             self._load(checkpoint)
-            if self.finished:
+            if self.finished and self.steps >= self.s.budget_steps:
                 log.info("run already finished (%d generations, %d steps): nothing to do",
                          self.es.generation, self.steps)
                 return None
-            log.info("resuming at generation %d, %d steps", self.es.generation, self.steps)
+            if self.finished:  # a larger budget: the generations a run to it would go on with
+                log.info("extending the finished run from %d steps (generation %d) to a budget "
+                         "of %d", self.steps, self.es.generation, self.s.budget_steps)
+                self.finished = False
+            else:
+                log.info("resuming at generation %d, %d steps", self.es.generation, self.steps)
         else:
             self._fresh()
         self.recorder.resume(self.es.generation, self.steps)
@@ -215,19 +228,20 @@ class Evolution:
         return EpisodeTask(brain, body, mean, std, episode, noise, collect)
 
     def _collect(self, g: int, k: int) -> bool:
-        return chance(self.s.seed, Purpose.NORMALISER, g, k) < self.s.normaliser_fraction
+        return chance(self.s.stream, Purpose.NORMALISER, g, k) < self.s.normaliser_fraction
 
     def _post_eval_tasks(self, x: np.ndarray, mean: np.ndarray, std: np.ndarray,
                          g: int) -> list[EpisodeTask]:
         # the same episodes every generation, as in the reference (seed + 100000)
-        return [self._task(x, mean, std, seed_for(self.s.seed, Purpose.POST_EVAL, e),
-                           seed_for(self.s.seed, Purpose.POST_EVAL, e, 1),
+        stream = self.s.stream
+        return [self._task(x, mean, std, seed_for(stream, Purpose.POST_EVAL, e),
+                           seed_for(stream, Purpose.POST_EVAL, e, 1),
                            self._collect(g, -2 - e))
                 for e in range(self.s.post_eval_episodes)]
 
     def _candidate_tasks(self, g: int, mean: np.ndarray, std: np.ndarray) -> list[EpisodeTask]:
         """Generation g's episodes: its 2B candidates, then the centroid."""
-        seed = self.s.seed
+        seed = self.s.stream
         genomes = [*self.es.ask(), self.es.centroid]
         indices = [*range(len(genomes) - 1), CENTROID]
         return [self._task(x, mean, std, seed_for(seed, Purpose.EPISODE, g, k),
@@ -347,8 +361,9 @@ class Evolution:
         assert self.best is not None
         b = self.best
         x = np.concatenate([b.brain, b.body]) if self.genome.evolves_body else b.brain
-        seeds = [seed_for(self.s.seed, Purpose.FINAL_TEST, e) for e in range(self.s.final_episodes)]
-        tasks = [self._task(x, b.mean, b.std, s, seed_for(self.s.seed, Purpose.FINAL_TEST, e, 1),
+        stream = self.s.stream
+        seeds = [seed_for(stream, Purpose.FINAL_TEST, e) for e in range(self.s.final_episodes)]
+        tasks = [self._task(x, b.mean, b.std, s, seed_for(stream, Purpose.FINAL_TEST, e, 1),
                             False) for e, s in enumerate(seeds)]
         returns = [o.ret for o in pool.map(tasks)]
         result: dict[str, object] = {
@@ -358,6 +373,7 @@ class Evolution:
                       else [int(s.entropy)] for s in seeds],
             "best_generation": b.generation, "best_post_eval": b.post_eval,
             "steps": self.steps, "generations": self.es.generation,
+            "budget_steps": self.s.budget_steps,
         }
         self.recorder.final(result)
         log.info("finished: %d generations, %d steps; best post-evaluation %.2f; re-test on %d "

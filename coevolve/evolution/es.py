@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 
 PURPOSE_ES = 0x4553  # "ES"
-"""Third word of the SeedSequence of the perturbation noise: ``[seed, generation, PURPOSE_ES]``."""
+"""Last word of the perturbation noise's SeedSequence: ``[seed, *salt, generation, PURPOSE_ES]``."""
 
 Decay = Literal["l1", "l2"]
 
@@ -91,9 +91,11 @@ def mirrored_weights(utilities: np.ndarray) -> np.ndarray:
     return u[0::2] - u[1::2]
 
 
-def generation_noise(seed: int, generation: int, pairs: int, n_params: int) -> np.ndarray:
-    """The (pairs, P) standard normals ε of one generation: a function of (seed, generation)."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed, generation, PURPOSE_ES]))
+def generation_noise(seed: int, generation: int, pairs: int, n_params: int,
+                     salt: tuple[int, ...] = ()) -> np.ndarray:
+    """The (pairs, P) standard normals ε of one generation: a function of (seed, salt,
+    generation)."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, *salt, generation, PURPOSE_ES]))
     return rng.standard_normal((pairs, n_params))
 
 
@@ -128,6 +130,7 @@ class OpenAIES:
         epsilon: float = 1e-8,
         weight_decay: float = 0.005,
         decay: Decay = "l1",
+        salt: tuple[int, ...] = (),
     ) -> None:
         self.settings = ESSettings(
             pairs=pairs,
@@ -140,6 +143,7 @@ class OpenAIES:
             decay=decay,
         )
         self.seed = _check_seed(seed)
+        self.salt = tuple(int(w) for w in salt)  # e.g. the condition: another noise stream
         theta = np.array(x0, dtype=np.float64, copy=True)
         if theta.ndim != 1 or theta.shape[0] < 1:
             raise ValueError(f"x0 must be a non-empty 1-D vector, got shape {theta.shape}")
@@ -175,7 +179,7 @@ class OpenAIES:
     def _epsilon(self) -> np.ndarray:
         if self._noise_generation != self._generation:
             self._noise = generation_noise(
-                self.seed, self._generation, self.settings.pairs, self.n_params
+                self.seed, self._generation, self.settings.pairs, self.n_params, self.salt
             )
             self._noise_generation = self._generation
         assert self._noise is not None

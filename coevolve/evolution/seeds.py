@@ -1,14 +1,26 @@
-"""Every random draw of a run comes from (run seed, purpose, indices): no streams to carry over.
+"""Every random draw of a run comes from (run stream, purpose, indices): no streams to carry over.
 
 A resumed run, or one spread over any number of workers, draws exactly the same numbers, because no
 generator outlives the episode or generation that owns it.
+
+A run's stream is its seed salted with its condition (`seeding="independent"`, the default): runs
+of different conditions with the same seed share no draw, so the conditions are the independent
+samples the Mann-Whitney tests assume. `seeding="paired"` drops the salt, as the released code
+did (seed s in every condition): same initial network and same episode perturbations.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from enum import IntEnum
+from typing import Literal
 
 import numpy as np
+
+Seeding = Literal["independent", "paired"]
+SEEDINGS: tuple[str, ...] = ("independent", "paired")
+# fixed forever: changing one changes every result of that condition
+CONDITION_SALT = {"fixed": 1, "coevolving": 2, "pre_evolved": 3}
 
 
 class Purpose(IntEnum):
@@ -24,12 +36,27 @@ class Purpose(IntEnum):
 CENTROID = -1
 
 
-def seed_for(run_seed: int, purpose: Purpose, *indices: int) -> np.random.SeedSequence:
+def run_stream(seed: int, condition: str, seeding: Seeding = "independent") -> tuple[int, ...]:
+    """The entropy words every draw of a run starts with: (seed, condition salt) or (seed,)."""
+    if seeding not in SEEDINGS:
+        raise ValueError(f"seeding {seeding!r} is not allowed; allowed: {', '.join(SEEDINGS)}")
+    if seeding == "paired":
+        return (int(seed),)
+    if condition not in CONDITION_SALT:
+        raise ValueError(f"unknown condition {condition!r}; allowed: {', '.join(CONDITION_SALT)}")
+    return (int(seed), CONDITION_SALT[condition])
+
+
+Stream = int | Sequence[int]
+
+
+def seed_for(stream: Stream, purpose: Purpose, *indices: int) -> np.random.SeedSequence:
     """The seed of one draw; negative indices are mapped to non-negative entropy words."""
-    words = [int(run_seed), int(purpose), *((i if i >= 0 else 2**32 + i) for i in indices)]
+    head = [int(stream)] if isinstance(stream, int) else [int(w) for w in stream]
+    words = [*head, int(purpose), *((i if i >= 0 else 2**32 + i) for i in indices)]
     return np.random.SeedSequence(words)
 
 
-def chance(run_seed: int, purpose: Purpose, *indices: int) -> float:
+def chance(stream: Stream, purpose: Purpose, *indices: int) -> float:
     """One uniform draw in [0, 1)."""
-    return float(np.random.default_rng(seed_for(run_seed, purpose, *indices)).random())
+    return float(np.random.default_rng(seed_for(stream, purpose, *indices)).random())

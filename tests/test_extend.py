@@ -1,0 +1,132 @@
+"""Runs that grow (issue 10, step 1): the same command with a larger `budget.steps` continues a
+finished or interrupted run, and its rows are those of a run started with the larger budget; a
+budget below what a run has done is refused; provenance records each extension; a sweep resumes
+across an extension."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from helpers import (
+    ROOT,
+    SMALL,
+    assert_same_results,
+    cli_env,
+    generations,
+    kill_group,
+    load_json,
+    output,
+    run_cli,
+    start_cli,
+    wait_for_rows,
+)
+
+pytestmark = pytest.mark.slow
+
+RUN = ["robot=walker", "condition=coevolving", "seed=5", *SMALL, "run.variation_every=700",
+       "run.checkpoint_seconds=0"]
+N = 1500
+
+
+@pytest.fixture(scope="module")
+def to_2n(tmp_path_factory) -> Path:
+    """The run started with the larger budget."""
+    run_dir = tmp_path_factory.mktemp("to_2n") / "run"
+    done = run_cli(run_dir, [*RUN, f"budget.steps={2 * N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def to_n(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("to_n") / "run"
+    done = run_cli(run_dir, [*RUN, f"budget.steps={N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    return run_dir
+
+
+def test_a_finished_run_extended_to_2n_equals_a_run_to_2n(to_n, to_2n, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(to_n, run_dir)
+    final_n = load_json(run_dir / "final.json")
+    assert final_n["budget_steps"] == N
+
+    done = run_cli(run_dir, [*RUN, f"budget.steps={2 * N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    assert "extending the finished run" in output(done)
+    assert_same_results(run_dir, to_2n)
+    assert load_json(run_dir / "final_history.json") == [final_n]  # the earlier re-test, kept
+
+    prov = load_json(run_dir / "provenance.json")
+    assert prov["status"] == "finished" and prov["budget_steps"] == 2 * N
+    assert prov["config"]["budget"]["steps"] == 2 * N
+    [ext] = prov["extensions"]
+    assert (ext["from_budget"], ext["to_budget"], ext["was_finished"]) == (N, 2 * N, True)
+    assert ext["steps_done"] == final_n["steps"]
+    saved = (run_dir / ".hydra" / "config.yaml").read_text()
+    assert f"steps: {2 * N}" in saved  # repeating the run from its record repeats it to 2N
+
+    again = run_cli(run_dir, [*RUN, f"budget.steps={2 * N}"])
+    assert again.returncode == 0 and "already finished" in output(again)
+
+
+def test_an_interrupted_run_resumed_with_a_larger_budget_equals_a_run_to_it(to_2n, tmp_path):
+    run_dir = tmp_path / "run"
+    proc = start_cli(run_dir, [*RUN, f"budget.steps={N}"])
+    wait_for_rows(proc, run_dir, 2)
+    kill_group(proc)
+    done = run_cli(run_dir, [*RUN, f"budget.steps={2 * N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    assert_same_results(run_dir, to_2n)
+    [ext] = load_json(run_dir / "provenance.json")["extensions"]
+    assert (ext["from_budget"], ext["to_budget"], ext["was_finished"]) == (N, 2 * N, False)
+    assert not (run_dir / "final_history.json").exists()  # it had no final to keep
+
+
+def test_a_budget_below_what_the_run_has_done_is_refused_and_nothing_is_touched(to_n, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(to_n, run_dir)
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()
+              and p.suffix != ".log" and p.name != ".lock"}
+    done = run_cli(run_dir, [*RUN, "budget.steps=600"])
+    assert done.returncode != 0
+    text = output(done)
+    assert "budget.steps=600 is below the" in text and "can only grow" in text
+    assert "Traceback" not in text
+    after = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()
+             and p.suffix != ".log" and p.name != ".lock"}
+    assert after == before
+
+
+def test_a_budget_the_last_generation_already_reaches_is_already_finished(to_n, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(to_n, run_dir)
+    done_steps = int(generations(run_dir)[-1]["steps"])
+    assert done_steps > N
+    done = run_cli(run_dir, [*RUN, f"budget.steps={done_steps}"])
+    assert done.returncode == 0 and "already finished" in output(done), output(done)[-2000:]
+    assert "extensions" not in load_json(run_dir / "provenance.json")
+
+
+def test_a_sweep_resumes_across_an_extension(tmp_path):
+    sweep_dir = tmp_path / "multirun"
+    grid = ["-m", "robot=walker", "condition=fixed,coevolving", "seed=0", *SMALL,
+            "evaluation.workers=1", f"hydra.sweep.dir={sweep_dir}"]
+
+    def sweep(budget: int) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "coevolve", *grid, f"budget.steps={budget}"],
+                              cwd=ROOT, env=cli_env(), capture_output=True, text=True,
+                              timeout=300)
+
+    first = sweep(N)
+    assert first.returncode == 0, output(first)[-3000:]
+    grown = sweep(2 * N)
+    assert grown.returncode == 0, output(grown)[-3000:]
+    assert "2 jobs: 2 extended" in grown.stdout, grown.stdout
+    for condition in ("fixed", "coevolving"):
+        prov = load_json(sweep_dir / "walker" / condition / "seed_0" / "provenance.json")
+        assert prov["status"] == "finished" and prov["budget_steps"] == 2 * N
