@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 PYTHON ?= python3.11
 SWEEPS ?=
 
-.PHONY: install test lint bench demo paper figures study-decay study slurm-install slurm-up slurm-down clean
+.PHONY: install test lint bench demo paper figures study-decay study results slurm-install slurm-up slurm-down clean
 
 install: ## create .venv and install coevolve with its dev extra
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make install PYTHON=...)"; exit 1; }
@@ -54,6 +54,27 @@ study-decay-%:
 	$(PY) -m coevolve -m robot=walker condition=fixed,coevolving seed='range(5)' budget=study \
 		budget.steps=$(DECAY_STEPS) es.decay=$* evaluation.workers=1 \
 		hydra.sweep.dir=$(RESULTS)/decay/$*
+
+STUDY_STEPS ?= 5000000
+DECAY := $(shell $(PY) -c "from coevolve.evolution.es import ESSettings; print(ESSettings().decay)" 2>/dev/null)
+
+study: ## study step 2: walker fixed/co-evolving/pre-evolved, seeds 0-9, to STUDY_STEPS (5e6; 2e6 first), then results
+	@test -d $(RESULTS)/decay/$(DECAY) || { echo "run make study-decay first"; exit 1; }
+	@# seeds 0-4 of fixed/co-evolving are the decay ablation's runs of the default decay, continued
+	@for c in fixed coevolving; do for s in 0 1 2 3 4; do d=$(RESULTS)/study/walker/$$c/seed_$$s; \
+		test -e $$d || { mkdir -p $$(dirname $$d) && cp -r $(RESULTS)/decay/$(DECAY)/walker/$$c/seed_$$s $$d; }; \
+		done; done
+	$(PY) -m coevolve -m robot=walker condition=fixed,coevolving seed='range(10)' budget=study \
+		budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER)
+	@# pre-evolved bodies come from the co-evolving runs at the study's final budget only
+	if [ $(STUDY_STEPS) -ge 5000000 ]; then $(PY) -m coevolve -m robot=walker condition=pre_evolved \
+		condition.source_sweep=$(RESULTS)/study seed='range(10)' budget=study \
+		budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER); fi
+	$(MAKE) results
+
+results: ## every figure and table of docs/results.md, from the committed runs under results/
+	$(PY) -m analysis.ablation $(RESULTS)/decay --key es.decay --out docs/results/decay
+	$(PY) -m analysis $(RESULTS)/study --out docs/results
 
 figures: ## statistics, figures and report.md from sweeps (SWEEPS="dir ..."; default multirun/paper if present, else multirun/demo)
 	$(PY) -m analysis $(or $(SWEEPS),$(wildcard multirun/paper),multirun/demo) --out figures

@@ -514,3 +514,44 @@ def test_python_m_analysis_entry_point(tmp_path):
     runs = pd.read_csv(tmp_path / "o" / "runs.csv")
     assert runs.loc[0, "status"] == "finished"
     assert json.loads((tmp_path / "one" / "final.json").read_text())["episodes"] == 10
+
+
+# ------------------------------------------------------------------------------- ablation
+def test_ablation_pools_conditions_and_tests_each_level_pair_like_scipy(tmp_path):
+    from scipy.stats import mannwhitneyu
+
+    from analysis import ablation
+
+    for level, shift in (("l1", 0.0), ("l2", 300.0)):
+        write_sweep(tmp_path / level, robots=["walker"], conditions=["fixed", "coevolving"],
+                    seeds=range(5), levels={"fixed": 1000 + shift, "coevolving": 900 + shift},
+                    seed=len(level) + int(shift), n_generations=8,
+                    config_extra={"es.decay": level})
+    out = tmp_path / "out"
+    assert ablation.main([str(tmp_path / "l1"), str(tmp_path / "l2"), "--key", "es.decay",
+                          "--out", str(out), "--resamples", "200"]) == 0
+    tests = pd.read_csv(out / "ablation_tests.csv")
+    runs = load.select(load.load([tmp_path])).included
+    for scope in ("pooled", "fixed", "coevolving"):
+        row = tests[(tests["scope"] == scope) & (tests["measure"] == "final_best_post_eval")]
+        [row] = row.to_dict("records")
+        sel = runs if scope == "pooled" else runs[runs["condition"] == scope]
+        a = sel[sel["es.decay"] == "l2"]["final_best_post_eval"]
+        b = sel[sel["es.decay"] == "l1"]["final_best_post_eval"]
+        expected = mannwhitneyu(a, b, alternative="two-sided")
+        assert (row["a"], row["b"], row["n_a"], row["n_b"]) == ("l2", "l1", len(a), len(b))
+        assert row["U"] == expected.statistic and row["p"] == pytest.approx(expected.pvalue)
+    assert (tests["A12"] > 0.5).all()  # l2 was written 300 higher
+    groups = pd.read_csv(out / "ablation_groups.csv")
+    assert set(groups["scope"]) == {"pooled", "fixed", "coevolving"}
+    assert groups[groups["scope"] == "pooled"]["n"].eq(10).all()
+    assert "es.decay" in (out / "ablation.md").read_text()
+
+
+def test_ablation_with_one_level_says_there_is_nothing_to_compare(tmp_path, capsys):
+    from analysis import ablation
+
+    write_sweep(tmp_path, robots=["walker"], conditions=["fixed"], seeds=[0, 1],
+                n_generations=5, config_extra={"es.decay": "l1"})
+    assert ablation.main([str(tmp_path), "--key", "es.decay", "--out", str(tmp_path / "o")]) == 2
+    assert "only 1 value(s) of es.decay" in capsys.readouterr().err
