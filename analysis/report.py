@@ -11,8 +11,10 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
+from .claims import claims_table
 from .context import Context, FigureResult
 from .figures import label, robot_label
 from .load import FAILED, FINISHED, UNFINISHED
@@ -115,8 +117,9 @@ def _write_tables(ctx: Context, out: Path) -> dict[str, Path]:
     paths = {
         "stats": out / "stats.csv", "stats_md": out / "stats.md", "groups": out / "groups.csv",
         "curves": out / "curves.csv", "variation": out / "variation_curves.csv",
-        "runs": out / "runs.csv",
+        "runs": out / "runs.csv", "claims": out / "claims.csv",
     }
+    claims_table(ctx).to_csv(paths["claims"], index=False)
     table = stats_table(ctx)
     table.to_csv(paths["stats"], index=False)
     ctx.groups.to_csv(paths["groups"], index=False)
@@ -246,6 +249,21 @@ def _method_md(ctx: Context) -> list[str]:
     ]
 
 
+def _claims_md(ctx: Context) -> list[str]:
+    table = claims_table(ctx)
+    if table.empty:
+        return []
+    table = table.assign(seeds=[("—" if not np.isfinite(n) else "never (no effect)"
+                                 if n == np.inf else f"{int(n)}") for n in table["seeds_needed"]])
+    return ["## The paper's claims", "",
+            "Each claim against this analysis, by the rules in `analysis/claims.py`; *seeds* is "
+            "the runs per condition a significant result would need at the observed effect "
+            "(Noether's formula, power 0.8).", "",
+            md_table(table, [("claim", "claim"), ("figure", "figure"),
+                             ("observed", "observed"), ("verdict", "verdict"),
+                             ("seeds", "seeds")]), ""]
+
+
 def write_report(ctx: Context, figures: list[FigureResult], out: Path) -> Path:
     """Write every table and `report.md` into `out`; returns the report's path."""
     out = Path(out)
@@ -307,6 +325,7 @@ def write_report(ctx: Context, figures: list[FigureResult], out: Path) -> Path:
             lines += [f"- {sentence(r, o.alpha)}" for _, r in g.iterrows()]
             lines.append("")
     lines += [_groups_md(ctx), "", _comparisons_md(ctx), ""]
+    lines += _claims_md(ctx)
     lines += [
         "Tables: " + ", ".join(f"[{p.name}]({p.name})" for p in tables.values()) + ".",
         "",

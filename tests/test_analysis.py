@@ -555,3 +555,43 @@ def test_ablation_with_one_level_says_there_is_nothing_to_compare(tmp_path, caps
                 n_generations=5, config_extra={"es.decay": "l1"})
     assert ablation.main([str(tmp_path), "--key", "es.decay", "--out", str(tmp_path / "o")]) == 2
     assert "only 1 value(s) of es.decay" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------- claims
+def test_noether_seeds_needed_by_hand():
+    from analysis.claims import seeds_needed
+
+    # (1.959964 + 0.841621)^2 / (6 * 0.2^2) = 32.70
+    assert seeds_needed(0.7, 0.05) == 33
+    assert seeds_needed(0.3, 0.05) == 33  # the direction does not matter
+    assert seeds_needed(0.5, 0.05) == float("inf")
+
+
+def _claims(tmp_path, levels, seeds):
+    from analysis.claims import claims_table
+
+    write_sweep(tmp_path, robots=["walker"], conditions=["fixed", "coevolving", "pre_evolved"],
+                seeds=seeds, levels=levels, n_generations=30, spread=20.0)
+    ctx = compute(load.load([tmp_path]), Options(resamples=500, curve_resamples=50))
+    return claims_table(ctx).set_index("claim")
+
+
+def test_claims_supported_contradicted_or_not_significant(tmp_path):
+    t = _claims(tmp_path / "a", {"fixed": 1000, "coevolving": 2000, "pre_evolved": 1000},
+                range(10))
+    assert t.loc["walker: co-evolving beats fixed", "verdict"] == "supported"
+    assert t.loc["walker: co-evolving beats pre-evolved", "verdict"] == "supported"
+    assert t.loc["walker: pre-evolved does not differ from fixed", "verdict"] == "supported"
+    rate = t.loc["walker: body parameters of co-evolving runs keep changing at an almost "
+                 "constant rate"]
+    assert rate["verdict"] == "supported" and "10 of 10 runs still changing" in rate["observed"]
+
+    t = _claims(tmp_path / "b", {"fixed": 2000, "coevolving": 1000, "pre_evolved": 3000},
+                range(10))
+    assert t.loc["walker: co-evolving beats fixed", "verdict"] == "contradicted"
+    assert t.loc["walker: pre-evolved does not differ from fixed", "verdict"] == "contradicted"
+
+    t = _claims(tmp_path / "c", {"fixed": 1000, "coevolving": 1010, "pre_evolved": 1000},
+                range(3))
+    row = t.loc["walker: co-evolving beats fixed"]
+    assert row["verdict"] == "not significant at this scale" and row["seeds_needed"] > 3
