@@ -91,8 +91,8 @@ def _difference_claims(ctx: Context) -> list[dict]:
         direction = ">" if r["A12"] > 0.5 else "<" if r["A12"] < 0.5 else "="
         rows.append({
             "robot": claim.robot, "claim": claim.text, "figure": claim.figure,
-            "observed": (f"{label(claim.a)} {direction} {label(claim.b)}: means {r['mean_a']:.4g} vs "
-                         f"{r['mean_b']:.4g}, A12 = {r['A12']:.2f}, Bonferroni p = "
+            "observed": (f"{label(claim.a)} {direction} {label(claim.b)}: means "
+                         f"{r['mean_a']:.4g} vs {r['mean_b']:.4g}, A12 = {r['A12']:.2f}, Bonferroni p = "
                          f"{r['p_bonferroni']:.2g}, n = {r['n_a']} + {r['n_b']}"),
             "verdict": verdict, "A12": r["A12"], "p_bonferroni": r["p_bonferroni"],
             "seeds_needed": needed,
