@@ -92,8 +92,8 @@ def _difference_claims(ctx: Context) -> list[dict]:
         rows.append({
             "robot": claim.robot, "claim": claim.text, "figure": claim.figure,
             "observed": (f"{label(claim.a)} {direction} {label(claim.b)}: means "
-                         f"{r['mean_a']:.4g} vs {r['mean_b']:.4g}, A12 = {r['A12']:.2f}, Bonferroni p = "
-                         f"{r['p_bonferroni']:.2g}, n = {r['n_a']} + {r['n_b']}"),
+                         f"{r['mean_a']:.4g} vs {r['mean_b']:.4g}, A12 = {r['A12']:.2f}, "
+                         f"Bonferroni p = {r['p_bonferroni']:.2g}, n = {r['n_a']} + {r['n_b']}"),
             "verdict": verdict, "A12": r["A12"], "p_bonferroni": r["p_bonferroni"],
             "seeds_needed": needed,
         })
