@@ -1,0 +1,79 @@
+"""The shipped study (results/, docs/results/): the report can never drift from its data.
+
+The tables under docs/results/ are what `make results` (the analysis of the committed run
+directories) gives, byte for byte; and the study's first five seeds of fixed and co-evolving
+are the decay ablation's runs of the chosen decay, continued (the same rows up to the ablation's
+budget), as docs/results.md says.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+from helpers import ROOT
+
+from analysis import ablation, load
+from analysis.claims import claims_table
+from analysis.context import Options
+from analysis.pipeline import compute
+from analysis.report import stats_table
+from coevolve.evolution.es import ESSettings
+from coevolve.records import WALL_CLOCK_COLUMNS
+
+RESULTS, DOCS = ROOT / "results", ROOT / "docs" / "results"
+
+
+def _committed(path: Path) -> str:
+    if not path.exists():
+        pytest.skip(f"{path.relative_to(ROOT)} is not committed yet")
+    return path.read_text()
+
+
+def test_the_study_tables_are_what_its_runs_give():
+    committed = {name: _committed(DOCS / name) for name in ("stats.csv", "groups.csv",
+                                                             "claims.csv")}
+    ctx = compute(load.load([RESULTS / "study"]), Options())
+    assert stats_table(ctx).to_csv(index=False) == committed["stats.csv"]
+    assert ctx.groups.to_csv(index=False) == committed["groups.csv"]
+    assert claims_table(ctx).to_csv(index=False) == committed["claims.csv"]
+
+
+def test_the_decay_ablation_tables_are_what_its_runs_give():
+    committed = {name: _committed(DOCS / "decay" / name)
+                 for name in ("ablation_groups.csv", "ablation_tests.csv")}
+    runs = load.select(load.load([RESULTS / "decay"])).included
+    values = ablation.ablation_values(runs, "es.decay")
+    o = Options()
+    groups = ablation.summarise_levels(values, n_resamples=o.resamples, seed=o.seed,
+                                       confidence=o.confidence)
+    assert groups.to_csv(index=False) == committed["ablation_groups.csv"]
+    assert ablation.compare_levels(values).to_csv(index=False) == committed["ablation_tests.csv"]
+
+
+def _rows(path: Path, up_to: int) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        rows = [{k: v for k, v in r.items() if k not in WALL_CLOCK_COLUMNS}
+                for r in csv.DictReader(f)]
+    kept = []
+    for r in rows:  # up to and including the generation that crossed `up_to`
+        kept.append(r)
+        if int(r["steps"]) >= up_to:
+            break
+    return kept
+
+
+def test_the_studys_first_seeds_are_the_ablation_runs_continued():
+    decay = ESSettings().decay
+    pairs = [(RESULTS / "decay" / decay / "walker" / c / f"seed_{s}",
+              RESULTS / "study" / "walker" / c / f"seed_{s}")
+             for c in ("fixed", "coevolving") for s in range(5)]
+    pairs = [(a, b) for a, b in pairs if (a / "generations.csv").exists()
+             and (b / "generations.csv").exists()]
+    if not pairs:
+        pytest.skip("the study has not adopted the ablation's runs yet")
+    for ablation_run, study_run in pairs:
+        budget = int(load.load([ablation_run]).runs.iloc[0]["budget_steps"])
+        assert _rows(study_run / "generations.csv", budget) == _rows(
+            ablation_run / "generations.csv", budget), study_run
