@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 import pybullet as pb
 
+from coevolve import numerics
 from coevolve.body import ROBOTS, Body, make_body
 from coevolve.evolution.engine import EvolutionSettings, Individual
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
@@ -615,4 +616,5 @@ def _compare(args: argparse.Namespace, run: Run, returns: list[float]) -> int:
 
 
 if __name__ == "__main__":
+    numerics.ensure_pinned()  # the episodes must be computed as evolution computed them
     sys.exit(main())

@@ -83,9 +83,10 @@ def test_this_suite_and_its_runs_compute_pinned():
     assert {b["architecture"] for b in state["blas"]} == {numerics.BLAS_CORE}
 
 
-def _cli_run(run_dir, extra: dict[str, str], workers: int) -> subprocess.CompletedProcess[str]:
+def _cli_run(run_dir, extra: dict[str, str], workers: int,
+             steps: int = 2500) -> subprocess.CompletedProcess[str]:
     cmd = [sys.executable, "-m", "coevolve", "robot=walker", "condition=coevolving",
-           "budget.steps=2500", "es.pairs=5", f"evaluation.workers={workers}",
+           f"budget.steps={steps}", "es.pairs=5", f"evaluation.workers={workers}",
            f"hydra.run.dir={run_dir}"]
     return subprocess.run(cmd, cwd=ROOT, env=_native(extra), capture_output=True, text=True,
                           timeout=300)
@@ -107,3 +108,22 @@ def test_a_run_gives_the_same_bytes_whatever_the_cpu_would_choose(tmp_path):
     reference = results.pop("native")
     for name, got in results.items():
         assert got == reference, f"{name}: other rows than on this CPU's own kernels"
+
+
+@pytest.mark.slow
+def test_render_reproduces_a_run_whatever_the_cpu_would_choose(tmp_path):
+    """Rendering re-runs evolution's episodes: it must compute under the same pin (long enough
+    a run that its episodes diverge when computed on this CPU's own kernels)."""
+    run_dir = tmp_path / "run"
+    done = _cli_run(run_dir, {}, workers=1, steps=20000)
+    assert done.returncode == 0, output(done)[-2000:]
+    render = ["-m", "coevolve.render", str(run_dir), "--episodes", "3", "--no-video", "--out",
+              str(tmp_path / "render")]
+    shown = subprocess.run([sys.executable, *render], cwd=ROOT, env=_native({}),
+                           capture_output=True, text=True, timeout=300)
+    assert shown.returncode == 0, output(shown)[-2000:]
+    assert "vs best.npz post_eval" in shown.stdout and ": equal" in shown.stdout
+    unpinned = subprocess.run([sys.executable, "-c", "import sys; from coevolve import render; "
+                               "sys.exit(render.main(sys.argv[1:]))", *render[2:]], cwd=ROOT,
+                              env=_native({}), capture_output=True, text=True, timeout=300)
+    assert unpinned.returncode == 1 and "DIFFERENT" in unpinned.stdout  # what the pin prevents
