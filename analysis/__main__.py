@@ -6,6 +6,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from coevolve import numerics
+
 from .context import Options
 
 
@@ -70,4 +72,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    numerics.ensure_pinned()  # the committed tables reproduce to the last digit on any CPU
     sys.exit(main())

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from coevolve import numerics
+
 from . import load
 from .context import Options
 from .report import fmt_num, fmt_p, md_table
@@ -144,4 +146,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    numerics.ensure_pinned()  # the committed tables reproduce to the last digit on any CPU
     sys.exit(main())
