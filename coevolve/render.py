@@ -12,9 +12,10 @@ reads the state between steps. The return printed is therefore the one evolution
 of the three post-evaluation episodes of the best individual equals `best.npz["post_eval"]`.
 
 Outputs (in `<run dir>/render/` unless `--out`): `body.png` (the best body, standing),
-`episode.gif` (and `episode.mp4` when ffmpeg is on PATH); with `--episodes N > 1` also
-`episode_1.gif` ... `episode_<N-1>.gif`; with `--default` only `body_default.png` (given a robot
-name instead of a run directory: `<robot>_default.png`, in the current directory unless `--out`).
+`episode.gif` and `episode.mp4` (through the system's ffmpeg, else imageio-ffmpeg's own); with
+`--episodes N > 1` also `episode_1.gif` ... `episode_<N-1>.gif` (and `.mp4`); with `--default`
+only `body_default.png` (given a robot name instead of a run directory: `<robot>_default.png`, in
+the current directory unless `--out`).
 """
 
 from __future__ import annotations
@@ -440,11 +441,30 @@ def save_gif(frames: Sequence[np.ndarray], path: Path, frame_seconds: float) -> 
     return path
 
 
+def ffmpeg_exe() -> str | None:
+    """The ffmpeg to encode with: the system's when on PATH (the user's own build, codecs and
+    updates), else the one imageio-ffmpeg ships in its wheel, so MP4 works on a fresh machine."""
+    system = shutil.which("ffmpeg")
+    if system is not None:
+        return system
+    import imageio_ffmpeg
+
+    try:
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError:  # no binary for this platform in the wheel
+        return None
+
+
 def save_mp4(frames: Sequence[np.ndarray], path: Path, frame_seconds: float,
              ffmpeg: str | None = None) -> Path | None:
-    """H.264 MP4 through ffmpeg (None when ffmpeg is not on PATH)."""
-    ffmpeg = ffmpeg or shutil.which("ffmpeg")
-    if ffmpeg is None or not frames:
+    """H.264 MP4 through ffmpeg (`ffmpeg_exe()` unless given); None, saying why, when there is
+    no ffmpeg or it fails (the GIF is written regardless)."""
+    ffmpeg = ffmpeg or ffmpeg_exe()
+    if not frames:
+        return None
+    if ffmpeg is None:
+        print("render: no ffmpeg (neither on PATH nor from imageio-ffmpeg): no MP4",
+              file=sys.stderr)
         return None
     h, w = frames[0].shape[:2]
     rate = Fraction(1.0 / frame_seconds).limit_denominator(1000)
@@ -469,7 +489,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m coevolve.render",
         description="Render a run's best body (PNG) and episodes of its best individual "
-        "(GIF, and MP4 when ffmpeg is available), headless. The episodes are evolution's own: "
+        "(GIF and MP4), headless. The episodes are evolution's own: "
         "by default the post-evaluation episodes, whose mean return equals best.npz's post_eval.")
     p.add_argument("run", metavar="RUN_DIR",
                    help="a run directory (with --default also a robot name: "

@@ -220,21 +220,53 @@ def test_gif_durations_follow_simulated_time():
     assert abs(sum(d[:37]) - 37 * 33) <= 10
 
 
-def test_mp4_goes_through_ffmpeg_when_there_is_one(tmp_path, monkeypatch):
-    frames = [np.full((6, 8, 3), i, dtype=np.uint8) for i in range(5)]
-    monkeypatch.setattr(render.shutil, "which", lambda name: None)
-    assert render.save_mp4(frames, tmp_path / "none.mp4", 0.033) is None
-    fake = tmp_path / "ffmpeg"
-    fake.write_text("#!/bin/sh\nfor a; do last=$a; done\necho \"$@\" > \"$last.args\"\n"
-                    "wc -c > \"$last\"\n")
-    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
-    monkeypatch.setattr(render.shutil, "which", lambda name: str(fake))
-    path = render.save_mp4(frames, tmp_path / "e.mp4", 0.033)
+def test_the_system_ffmpeg_is_kept_and_the_bundled_one_is_the_fallback(tmp_path, monkeypatch):
+    import imageio_ffmpeg
+
+    system = tmp_path / "ffmpeg"
+    system.write_text("#!/bin/sh\nexit 1\n")
+    system.chmod(system.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert render.ffmpeg_exe() == str(system)
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    bundled = render.ffmpeg_exe()
+    assert bundled == imageio_ffmpeg.get_ffmpeg_exe() and os.access(bundled, os.X_OK)
+
+
+def test_mp4_is_written_by_the_real_encoder_and_decodes_to_every_frame(tmp_path, monkeypatch):
+    """With no ffmpeg on PATH (a fresh machine), the bundled encoder writes the MP4; decoded
+    back it has every frame, at the exact rate, in the right order, of an odd size padded."""
+    import imageio_ffmpeg
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # no system ffmpeg
+    n, h, w = 37, 47, 63
+    frames = [np.full((h, w, 3), (7 * i, 255 - 7 * i, 128), dtype=np.uint8) for i in range(n)]
+    path = render.save_mp4(frames, tmp_path / "e.mp4", 2 * 0.0165)
     assert path == tmp_path / "e.mp4"
-    assert int(path.read_text().split()[0]) == 5 * 6 * 8 * 3  # every frame, raw RGB
-    args = Path(f"{path}.args").read_text()
-    assert "-s 8x6" in args and "-framerate 1000/33" in args and "libx264" in args
-    assert os.path.exists(path)
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = reader.__next__()
+    decoded = [np.frombuffer(f, np.uint8).reshape(meta["size"][1], meta["size"][0], 3)
+               for f in reader]
+    assert len(decoded) == n
+    assert meta["size"] == (w + 1, h + 1)  # H.264 wants even sizes: padded, not scaled
+    assert meta["fps"] == pytest.approx(1000 / 33, abs=0.01)
+    red = [int(np.median(f[:h, :w, 0])) for f in decoded]
+    assert all(abs(r - 7 * i) <= 6 for i, r in enumerate(red)), red
+
+
+def test_render_writes_gif_and_mp4_with_the_same_frames(run_dir, tmp_path, capsys):
+    import re
+
+    import imageio_ffmpeg
+
+    out = tmp_path / "video"
+    assert render.main([str(run_dir), "--steps", "30", "--size", "64x48", "--out",
+                        str(out)]) == 0
+    drawn = int(re.search(r"(\d+) frames\)", capsys.readouterr().out).group(1))
+    with Image.open(out / "episode.gif") as gif:
+        n_gif = gif.n_frames
+    n_mp4, _ = imageio_ffmpeg.count_frames_and_secs(str(out / "episode.mp4"))
+    assert n_mp4 == n_gif == drawn > 1
 
 
 # ------------------------------------------------------------------------ analysis panels
