@@ -99,11 +99,18 @@ def _format_axis(ax, grid_end: float | None) -> None:
     ax.set_xlabel(X_LABEL)
 
 
-def _draw(ax, frame: pd.DataFrame, condition: str) -> None:
+def _draw(ax, frame: pd.DataFrame, condition: str, text: str) -> None:
+    """One group's mean curve and CI band, labelled `text` in the panel's legend."""
     d = frame.sort_values("steps")
     color = condition_color(condition)
     ax.fill_between(d["steps"], d["ci_low"], d["ci_high"], color=color, alpha=0.25, lw=0)
-    ax.plot(d["steps"], d["mean"], color=color, lw=1.2, label=label(condition))
+    ax.plot(d["steps"], d["mean"], color=color, lw=1.2, label=text)
+
+
+def _legend(ax, loc: str) -> None:
+    """Every panel its own legend (its groups and their n); none on a panel without curves."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc=loc)
 
 
 def _save(fig, out: Path, key: str) -> list[Path]:
@@ -115,12 +122,25 @@ def _save(fig, out: Path, key: str) -> list[Path]:
     return paths
 
 
+def _counts(frame: pd.DataFrame, robot: str, condition: str) -> tuple[int, int]:
+    """(runs behind the group's curve, runs left at its last step: fewer where runs end early)."""
+    d = frame[(frame["robot"] == robot) & (frame["condition"] == condition)]
+    return int(d["n"].max()), int(d.sort_values("steps")["n"].iloc[-1])
+
+
 def _n_text(frame: pd.DataFrame, robot: str, condition: str) -> str:
     """'co-evolving n = 20' or, where runs end early, 'co-evolving n = 20 (falls to 12)'."""
-    d = frame[(frame["robot"] == robot) & (frame["condition"] == condition)]
-    n_max, n_last = int(d["n"].max()), int(d.sort_values("steps")["n"].iloc[-1])
+    n_max, n_last = _counts(frame, robot, condition)
     tail = f" (falls to {n_last} where runs end early)" if n_last < n_max else ""
     return f"{label(condition)} n = {n_max}{tail}"
+
+
+def legend_text(frame: pd.DataFrame, robot: str, condition: str) -> str:
+    """A panel's legend entry, so a figure read alone says its sample sizes: 'co-evolving
+    (n = 20)', or 'co-evolving (n = 20, 12 at the end)' where runs end early."""
+    n_max, n_last = _counts(frame, robot, condition)
+    tail = f", {n_last} at the end" if n_last < n_max else ""
+    return f"{label(condition)} (n = {n_max}{tail})"
 
 
 def ci_text(ctx: Context) -> str:
@@ -159,11 +179,11 @@ def curve_figure(
             for c in conditions:
                 d = frame[(frame["robot"] == robot) & (frame["condition"] == c)]
                 if len(d):
-                    _draw(ax, d, c)
+                    _draw(ax, d, c, legend_text(frame, robot, c))
             ax.set_title(robot_label(robot))
             _format_axis(ax, float(ctx.grids[robot][-1]))
+            _legend(ax, "lower right")
         axes[0][0].set_ylabel(Y_LABEL)
-        axes[0][0].legend(loc="lower right")
         result.paths = _save(fig, out, key)
     counts = "; ".join(
         f"{robot}: " + ", ".join(
@@ -209,10 +229,12 @@ def figure3(ctx: Context, out: Path) -> FigureResult:
         for j, robot in enumerate(panels):
             for i, (kind, conditions) in enumerate(rows):
                 ax = axes[i][j]
+                of_kind = vc[vc["kind"] == kind]
                 for c in conditions:
-                    d = vc[(vc["robot"] == robot) & (vc["condition"] == c) & (vc["kind"] == kind)]
+                    d = of_kind[(of_kind["robot"] == robot) & (of_kind["condition"] == c)]
                     if len(d):
-                        _draw(ax, d, c)
+                        _draw(ax, d, c, legend_text(of_kind, robot, c))
+                _legend(ax, "upper right")
                 if i == 0:
                     ax.set_title(robot_label(robot))
                 _format_axis(ax, float(ctx.grids[robot][-1]))
@@ -220,7 +242,6 @@ def figure3(ctx: Context, out: Path) -> FigureResult:
                     ax.set_xlabel("")
                 if j == 0:
                     ax.set_ylabel(f"{kind} variation")
-        axes[0][0].legend(loc="upper right")
         result.paths = _save(fig, out, key)
     counts = "; ".join(
         f"{robot}: "

@@ -368,6 +368,7 @@ def full_analysis(tmp_path_factory):
               n_generations=40, budget_steps=4_000_000, fraction_done=0.3)
     out = tmp / "out"
     captured: dict[str, object] = {}
+    legends: dict[str, list[tuple[str, list[str]]]] = {}
     real_save = figmod._save
 
     def capture(fig, out_dir, key):
@@ -375,6 +376,8 @@ def full_analysis(tmp_path_factory):
             (ax, [(line.get_label(), line.get_color()) for line in ax.get_lines()])
             for ax in fig.axes
         ]
+        legends[key] = [(ax.get_title(), [t.get_text() for t in ax.get_legend().get_texts()])
+                        for ax in fig.axes]
         return real_save(fig, out_dir, key)
 
     figmod._save = capture
@@ -384,6 +387,7 @@ def full_analysis(tmp_path_factory):
     finally:
         figmod._save = real_save
     assert code == 0
+    captured["legends"] = legends
     return out, captured
 
 
@@ -432,11 +436,14 @@ def test_report_sentences_match_the_statistics_table(full_analysis):
 def test_one_colour_per_condition_and_si_step_axis(full_analysis):
     _, captured = full_analysis
     seen: dict[str, set] = {}
-    for panels in captured.values():
+    for key, panels in captured.items():
+        if key == "legends":
+            continue
         for _ax, lines in panels:
             for lab, color in lines:
                 if not lab.startswith("_"):
-                    seen.setdefault(lab, set()).add(tuple(np.round(color, 6)))
+                    condition = lab.split(" (n = ")[0]
+                    seen.setdefault(condition, set()).add(tuple(np.round(color, 6)))
     assert set(seen) == {"fixed", "co-evolving", "pre-evolved"}
     assert all(len(colors) == 1 for colors in seen.values()), seen
     assert len({c for colors in seen.values() for c in colors}) == 3
@@ -444,6 +451,27 @@ def test_one_colour_per_condition_and_si_step_axis(full_analysis):
     assert ax.xaxis.get_major_formatter()(4e7) == "40M"
     assert ax.get_ylabel() == "best post-evaluation"
     assert len(captured["figure2"]) == 2 and len(captured["figure3"]) == 4
+
+
+def test_every_panel_legend_gives_n_per_group(full_analysis):
+    """5 seeds per walker/cheetah group, 4 per chain group (the failed chain13 run excluded)."""
+    legends = full_analysis[1]["legends"]
+    assert legends["figure2"] == [("Walker2D", ["fixed (n = 5)", "co-evolving (n = 5)"]),
+                                  ("HalfCheetah", ["fixed (n = 5)", "co-evolving (n = 5)"])]
+    assert legends["figure4"][1] == ("HalfCheetah", ["fixed (n = 5)", "co-evolving (n = 5)",
+                                                     "pre-evolved (n = 5)"])
+    assert legends["figure6"] == [
+        ("7-element chain", ["co-evolving (n = 4)", "pre-evolved (n = 4)"]),
+        ("13-element chain", ["co-evolving (n = 4)", "pre-evolved (n = 4)"])]
+    body_row = [texts for title, texts in legends["figure3"] if title == ""]
+    assert body_row == [["co-evolving (n = 5)"]] * 2  # Figure 3's body panels
+
+
+def test_legend_says_where_runs_end_early():
+    frame = pd.DataFrame({"robot": "walker", "condition": "fixed", "steps": [1, 2, 3],
+                          "n": [3, 3, 2]})
+    assert figmod.legend_text(frame, "walker", "fixed") == "fixed (n = 3, 2 at the end)"
+    assert figmod.legend_text(frame.iloc[:2], "walker", "fixed") == "fixed (n = 3)"
 
 
 def test_report_says_which_figures_are_missing_and_why(tmp_path):
