@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 PYTHON ?= python3.11
 SWEEPS ?=
 
-.PHONY: install test lint bench demo paper figures study-decay study slurm-install slurm-up slurm-down clean
+.PHONY: install test lint bench demo paper plan figures study-decay study slurm-install slurm-up slurm-down clean
 
 install: ## create .venv and install coevolve with its dev extra
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make install PYTHON=...)"; exit 1; }
@@ -32,14 +32,26 @@ demo: ## walker: fixed and co-evolving, then pre-evolved; 2 seeds; demo budget; 
 		seed=0,1 budget=demo $(LAUNCHER)
 	$(MAKE) figures SWEEPS=multirun/demo
 
+# make paper's three sweeps, one after another (pre-evolved needs the co-evolving runs); make plan
+# projects the same three
+PAPER_1 = robot=walker,cheetah condition=fixed,coevolving seed='$(SEEDS)' budget=paper
+PAPER_2 = robot=chain7,chain13 condition=coevolving seed='$(SEEDS)' budget=paper
+PAPER_3 = robot=walker,cheetah,chain7,chain13 condition=pre_evolved \
+	condition.source_sweep=multirun/paper seed='$(SEEDS)' budget=paper
+
 paper: ## the whole campaign at paper budget (1e8 steps per run): 200 runs, days on one machine
-	$(PY) -m coevolve -m robot=walker,cheetah condition=fixed,coevolving seed='$(SEEDS)' \
-		budget=paper $(LAUNCHER)
-	$(PY) -m coevolve -m robot=chain7,chain13 condition=coevolving seed='$(SEEDS)' budget=paper \
-		$(LAUNCHER)
-	$(PY) -m coevolve -m robot=walker,cheetah,chain7,chain13 condition=pre_evolved \
-		condition.source_sweep=multirun/paper seed='$(SEEDS)' budget=paper $(LAUNCHER)
+	$(PY) -m coevolve -m $(PAPER_1) $(LAUNCHER)
+	$(PY) -m coevolve -m $(PAPER_2) $(LAUNCHER)
+	$(PY) -m coevolve -m $(PAPER_3) $(LAUNCHER)
 	$(MAKE) figures SWEEPS=multirun/paper
+
+# cores of the machine the campaign would run on (default: this one's); WORKERS: cores per run
+CORES   ?= $(shell nproc)
+WORKERS ?= 1
+
+plan: ## what make paper will cost: runs, steps, core-hours, wall time on CORES cores
+	$(PY) -m coevolve.plan $(PAPER_1) --then $(PAPER_2) --then $(PAPER_3) --cores $(CORES) \
+		--workers $(WORKERS)
 
 # The reproduction study (docs/results.md), committed under results/. Each target resumes where it
 # stopped; run it at low priority: nice -n 19 make study-decay
