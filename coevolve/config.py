@@ -8,6 +8,7 @@ default (docs/fidelity.md says where each comes from).
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import os
 import typing
@@ -41,6 +42,11 @@ class Decay(Enum):
 class Energy(Enum):
     torque = "torque"
     output = "output"
+
+
+class Tracker(Enum):
+    none = "none"  # no tracking: the run directory is the whole record
+    mlflow = "mlflow"
 
 
 class Seeding(Enum):
@@ -123,6 +129,15 @@ class RunConfig:
 
 
 @dataclass
+class LoggerConfig:
+    """Where runs are also logged as they go (coevolve.tracking); nothing a run computes."""
+
+    name: Tracker = Tracker.none
+    tracking_uri: str | None = None  # None: MLflow's own default (MLFLOW_TRACKING_URI, ./mlflow.db)
+    experiment: str = "coevolve-${budget.name}"
+
+
+@dataclass
 class Config:
     robot: RobotConfig = MISSING
     condition: ConditionConfig = MISSING
@@ -135,13 +150,16 @@ class Config:
     body: BodyConfig = field(default_factory=BodyConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
 
 
 # keys where inf means something: checkpoint only at the end
 INFINITE_OK = ("run.checkpoint_seconds",)
 
-# keys that change how fast a run goes, never what it computes: a run may resume with others
-NON_RESULT_KEYS = ("evaluation.workers", "run.checkpoint_seconds")
+# keys that change how fast a run goes or where it is also logged, never what it computes: a run
+# may resume with others (`logger` itself too: runs made before it existed have none)
+NON_RESULT_KEYS = ("evaluation.workers", "run.checkpoint_seconds", "logger",
+                   *(f"logger.{f.name}" for f in dataclasses.fields(LoggerConfig)))
 
 
 def available_cores() -> int:
@@ -243,6 +261,9 @@ def validate(cfg: DictConfig) -> None:
     elif cfg.condition.source is not None or cfg.condition.source_sweep is not None:
         raise ConfigError(f"condition.source is only for condition=pre_evolved, not "
                           f"{cfg.condition.name}")
+    if cfg.logger.name == Tracker.mlflow and importlib.util.find_spec("mlflow") is None:
+        raise ConfigError("logger=mlflow needs the mlflow package: pip install -e '.[mlflow]' "
+                          "(or logger=none)")
 
 
 class ValidateConfig(Callback):

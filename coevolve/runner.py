@@ -22,7 +22,7 @@ import numpy as np
 from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
 
-from coevolve import numerics, provenance
+from coevolve import numerics, provenance, tracking
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, validate
 from coevolve.evolution.engine import CHECKPOINT, Evolution, EvolutionSettings
 from coevolve.evolution.es import ESSettings
@@ -274,7 +274,8 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
         settings = settings_from(resolved, source)
         recorder = RunRecorder(run_dir, settings.robot, settings.squash,
                                dict(settings.body_options))
-        final = Evolution(settings, run_dir, recorder).run()
+        with tracking.tracked(resolved, run_dir, recorder) as recorder:  # logger=none: as it is
+            final = Evolution(settings, run_dir, recorder).run()
         if final is None:  # the checkpoint says finished: killed before provenance said so
             if not (run_dir / FINAL).exists():
                 raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing")

@@ -7,11 +7,11 @@ import json
 import subprocess
 
 import pytest
+from helpers import PYTHON, ROOT, cli_env
 
 from coevolve import plan, throughput
 from coevolve.plan import Job
 from coevolve.throughput import Speed, Throughput
-from tests.helpers import PYTHON, ROOT, cli_env
 
 # a small sweep: 2·5 candidates + centroid + 3 post-evaluations = 14 episodes of 50 steps a
 # generation (700 steps); a 3000-step budget takes 5 generations (3500 steps), then the 10-episode
