@@ -209,6 +209,8 @@ def report(sweeps: Sequence[Sweep], speeds: Throughput, cores: int) -> str:
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m coevolve.plan",
+        usage="%(prog)s OVERRIDE... [--then OVERRIDE...]... [--cores N] [--workers W] "
+        "[--calibrate | --bench BENCH_JSON]",
         description="Project a sweep's cost before launching it: runs, environment steps, "
         "core-hours and wall time per robot, from this machine's measured throughput. Give the "
         "sweep's overrides (as to python -m coevolve -m); --then starts a sweep that runs after "

@@ -13,6 +13,8 @@ footer: |
     python -m coevolve -m ... hydra/launcher=slurm       # Slurm (also slurm_paper, submitit_slurm, submitit_local, joblib)
     python -m coevolve --config-dir <run>/.hydra --config-name config hydra.run.dir=<new dir>   # repeat a run
     python -m coevolve.provenance <run or sweep dir>     # what produced a run or sweep
+    python -m coevolve -m ... logger=mlflow              # also log each run to MLflow (then: mlflow ui)
+    python -m coevolve.plan <the sweep's overrides> --cores 128   # its cost, before launching
   Run directories: <sweep dir>/<robot>/<condition>/seed_<seed> (docs/run-directory.md).
   Powered by Hydra (https://hydra.cc); use --hydra-help for Hydra's own options.
 template: |
