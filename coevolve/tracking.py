@@ -28,7 +28,6 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlparse
 
 from coevolve import provenance
 from coevolve.evolution.engine import Individual, Recorder
@@ -87,11 +86,12 @@ def _numbers(row: dict[str, Any]) -> dict[str, float]:
 def _store_lock(uri: str) -> Iterator[None]:
     """For a SQLite store, one process at a time may open it: MLflow creates its tables on
     first use, and parallel jobs creating them at once fail (the other stores need nothing)."""
-    parsed = urlparse(uri)
-    if parsed.scheme != "sqlite" or not parsed.path:
+    prefix = "sqlite:///"  # then the file: relative, or absolute with one more slash
+    path = uri[len(prefix):].split("?")[0] if uri.startswith(prefix) else ""
+    if not path or path == ":memory:":
         yield
         return
-    db = Path(parsed.path)
+    db = Path(path)
     db.parent.mkdir(parents=True, exist_ok=True)
     with open(db.with_name(db.name + ".lock"), "a") as f:
         fcntl.flock(f, fcntl.LOCK_EX)

@@ -123,6 +123,18 @@ def test_flat_params_are_every_key_dotted():
                       "condition.source": "None"}
 
 
+def test_a_sqlite_store_is_opened_under_a_lock_beside_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with tracking._store_lock("sqlite:///stores/relative.db"):
+        assert (tmp_path / "stores" / "relative.db.lock").exists()
+    with tracking._store_lock(f"sqlite:///{tmp_path}/absolute.db"):
+        assert (tmp_path / "absolute.db.lock").exists()
+    with tracking._store_lock("http://127.0.0.1:5000"):  # a server: nothing to lock here
+        pass
+    assert sorted(p.name for p in tmp_path.rglob("*.lock")) == ["absolute.db.lock",
+                                                                "relative.db.lock"]
+
+
 # ----------------------------------------------------------------------------- the round trip
 @pytest.mark.slow
 def test_a_smoke_sweep_is_found_again_through_mlflow(store, tmp_path):
