@@ -32,21 +32,22 @@ RUN = ["robot=walker", "condition=coevolving", "seed=5", *SMALL, "run.variation_
 N = 1500
 
 
+def _finished(tmp_path_factory, budget: int) -> Path:
+    run_dir = tmp_path_factory.mktemp(f"to_{budget}") / "run"
+    done = run_cli(run_dir, [*RUN, f"budget.steps={budget}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    return run_dir
+
+
 @pytest.fixture(scope="module")
 def to_2n(tmp_path_factory) -> Path:
     """The run started with the larger budget."""
-    run_dir = tmp_path_factory.mktemp("to_2n") / "run"
-    done = run_cli(run_dir, [*RUN, f"budget.steps={2 * N}"])
-    assert done.returncode == 0, output(done)[-3000:]
-    return run_dir
+    return _finished(tmp_path_factory, 2 * N)
 
 
 @pytest.fixture(scope="module")
 def to_n(tmp_path_factory) -> Path:
-    run_dir = tmp_path_factory.mktemp("to_n") / "run"
-    done = run_cli(run_dir, [*RUN, f"budget.steps={N}"])
-    assert done.returncode == 0, output(done)[-3000:]
-    return run_dir
+    return _finished(tmp_path_factory, N)
 
 
 def test_a_finished_run_extended_to_2n_equals_a_run_to_2n(to_n, to_2n, tmp_path):
