@@ -14,7 +14,7 @@ from pathlib import Path
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from coevolve import numerics
 from coevolve.config import register, typed
@@ -25,11 +25,15 @@ register()
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> dict | None:
+    from coevolve.rundir import HydraRecord
     from coevolve.runner import run  # after Hydra: `--help` and `--cfg` stay fast
 
     hc = HydraConfig.get()
+    # what Hydra itself would write to .hydra/ (hydra.output_subdir=null leaves it to the run)
+    record = HydraRecord(OmegaConf.to_yaml(cfg), OmegaConf.to_yaml(hc.overrides.task),
+                         OmegaConf.to_yaml(HydraConfig.instance().cfg))
     try:
-        return run(typed(cfg), hc.runtime.output_dir, list(hc.overrides.task))
+        return run(typed(cfg), hc.runtime.output_dir, list(hc.overrides.task), record)
     except Exception as err:
         if hc.mode != RunMode.MULTIRUN:
             raise

@@ -13,6 +13,7 @@ import os
 import typing
 from dataclasses import dataclass, field
 from enum import Enum
+from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -258,11 +259,25 @@ class ValidateConfig(Callback):
         except ConfigError as err:
             raise SystemExit(f"coevolve: {err}") from None
 
+    @staticmethod
+    def _check_writable(directory: str, must_exist_writable: bool) -> None:
+        """A directory Hydra would fail to make (or, for a sweep, to write multirun.yaml in)
+        is refused in one line. An existing run directory is left to the run layer: a finished
+        run in a read-only directory still says so."""
+        from coevolve import rundir
+
+        path = Path(directory)
+        blocked = rundir.unwritable(path) if must_exist_writable or not path.exists() else None
+        if blocked is not None:
+            raise SystemExit(f"coevolve: {rundir.unwritable_message(path, blocked)}")
+
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         self._check(config)
+        self._check_writable(config.hydra.run.dir, must_exist_writable=False)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         self._check(config)
+        self._check_writable(config.hydra.sweep.dir, must_exist_writable=True)
 
 
 def _numbers(node: Any, key: str = "") -> list[tuple[str, float]]:

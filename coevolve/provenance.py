@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from coevolve import rundir
+
 PACKAGES = ("numpy", "pybullet", "threadpoolctl", "hydra-core", "omegaconf", "scipy", "pandas",
             "seaborn", "matplotlib", "coevolve")
 
@@ -59,24 +61,9 @@ def machine() -> dict[str, Any]:
             "command": list(getattr(sys, "orig_argv", [sys.executable, *sys.argv]))}
 
 
-def read(run_dir: Path) -> dict[str, Any] | None:
-    path = Path(run_dir) / "provenance.json"
-    if not path.exists():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return None
-
-
-# ----------------------------------------------------------------------------------- review
 def find_runs(paths: list[Path]) -> list[Path]:
-    runs: set[Path] = set()
-    for p in paths:
-        if (p / "provenance.json").exists():
-            runs.add(p.resolve())
-        runs.update(q.parent.resolve() for q in p.rglob("provenance.json"))
-    return sorted(runs)
+    """Every run directory under `paths`, resolved, sorted."""
+    return sorted({p.resolve() for p in rundir.find_runs(paths)})
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -90,27 +77,30 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _last_row(run_dir: Path) -> dict[str, str]:
-    path = run_dir / "generations.csv"
-    if not path.exists():
-        return {}
-    lines = [line for line in path.read_text().splitlines() if line]
-    if len(lines) < 2:
-        return {}
-    header = lines[0].split(",")
-    last = lines[-1].split(",")
-    return dict(zip(header, last, strict=False)) if len(last) == len(header) else {}
+def _read(run_dir: Path, problems: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(provenance.json, last generations.csv row) of a run; a damaged file is a problem, said."""
+    prov: dict[str, Any] = {}
+    last: dict[str, Any] = {}
+    try:
+        prov = rundir.read_provenance(run_dir) or {}
+        gens = rundir.read_generations(run_dir)
+        if gens is not None and len(gens):
+            last = gens.iloc[-1].to_dict()
+        disagree = rundir.identity_disagreements(run_dir, rundir.read_config(run_dir), prov)
+        problems += [f"{run_dir}: {d} (which is it?)" for d in disagree]
+    except rundir.RunDirError as err:
+        problems.append(str(err))
+    return prov, last
 
 
 def review(paths: list[Path]) -> tuple[list[dict[str, Any]], dict[str, list[Any]], list[str]]:
     """(one row per run, config keys that differ between runs -> values, warnings)."""
     rows, configs, warnings = [], [], []
     for run_dir in find_runs(paths):
-        prov = read(run_dir) or {}
-        last = _last_row(run_dir)
+        prov, last = _read(run_dir, warnings)
         git = prov.get("git") or {}
         status = prov.get("status", "unknown")
-        if status == "finished" and not (run_dir / "final.json").exists():
+        if status == "finished" and not (run_dir / rundir.FINAL).exists():
             status = "finished?"  # said finished but its final re-test is missing
         rows.append({
             "run": str(run_dir), "robot": prov.get("robot"), "condition": prov.get("condition"),
@@ -177,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"runs": rows, "differing": differing, "warnings": warnings}, indent=2))
         return 0
     if not rows:
-        print("no runs found (no provenance.json under the given directories)")
+        print(f"no runs found (no {rundir.PROVENANCE} or {rundir.GENERATIONS} under the given "
+              "directories)")
         return 1
     cols = ("robot", "condition", "seed", "status", "steps", "best_post_eval", "commit", "dirty")
     table = [[("" if r[c] is None else f"{r[c]:.2f}" if isinstance(r[c], float) else str(r[c]))

@@ -1,58 +1,29 @@
-"""The run directory's records (docs/run-directory.md): CSVs flushed row by row, atomic JSON/NPZ.
+"""What a run reports, written into its run directory (the engine's `Recorder`): generations.csv
+and variation.csv row by row, best.npz with best_body.json, final.json.
 
-This is the only writer of the files that `analysis/` reads.
+File names, formats and writers are coevolve.rundir's; this adapts the engine's reports to them.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from coevolve import rundir
 from coevolve.body import make_body
 from coevolve.evolution.engine import Individual
-from coevolve.files import atomic_write, write_json, write_npz
-
-GENERATION_COLUMNS = (
-    "generation", "steps", "fitness_best", "fitness_mean", "fitness_centroid", "post_eval",
-    "best_post_eval", "post_eval_source", "episodes", "episode_steps_mean", "weight_size",
-    "body_gene_abs_mean", "wall_time", "steps_per_second",
+from coevolve.rundir import (  # noqa: F401 - the contract's columns, as the tests import them
+    FINAL,
+    FINAL_HISTORY,
+    GENERATION_COLUMNS,
+    VARIATION_COLUMNS,
+    WALL_CLOCK_COLUMNS,
 )
-WALL_CLOCK_COLUMNS = ("wall_time", "steps_per_second")
-FINAL, FINAL_HISTORY = "final.json", "final_history.json"
-VARIATION_COLUMNS = ("steps", "control_variation", "body_variation",
-                     "control_variation_centroid", "body_variation_centroid")
 
 
 def _cell(v: object) -> str:
     return repr(float(v)) if isinstance(v, float | np.floating) else str(v)
-
-
-class _Table:
-    """An append-only CSV whose rows are flushed as they come."""
-
-    def __init__(self, path: Path, columns: tuple[str, ...]) -> None:
-        self.path, self.columns = path, columns
-
-    def keep(self, keep_row) -> None:
-        """Drop the rows a resumed run will write again (and any half-written last line)."""
-        if not self.path.exists():
-            atomic_write(self.path, ",".join(self.columns) + "\n")
-            return
-        lines = self.path.read_text().split("\n")
-        header, rows = lines[0], [line for line in lines[1:] if line]
-        if lines[-1] != "":  # a last line without newline was cut mid-write
-            rows = rows[:-1]
-        names = header.split(",")
-        kept = [r for r in rows if len(r.split(",")) == len(names)
-                and keep_row(dict(zip(names, r.split(","), strict=True)))]
-        atomic_write(self.path, "\n".join([header, *kept]) + "\n")
-
-    def append(self, row: dict[str, object]) -> None:
-        with open(self.path, "a") as f:
-            f.write(",".join(_cell(row[c]) for c in self.columns) + "\n")
-            f.flush()
 
 
 class RunRecorder:
@@ -63,22 +34,26 @@ class RunRecorder:
         self.dir = Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.body = make_body(robot, squash, **(body_options or {}))
-        self.generations = _Table(self.dir / "generations.csv", GENERATION_COLUMNS)
-        self.variations = _Table(self.dir / "variation.csv", VARIATION_COLUMNS)
 
     def resume(self, generations: int, steps: int) -> None:
-        self.generations.keep(lambda r: int(r["generation"]) <= generations)
-        self.variations.keep(lambda r: int(r["steps"]) <= steps)
+        """Keep the rows up to the checkpoint (all of them must be there); drop the rest."""
+        rundir.keep_rows(self.dir / rundir.GENERATIONS, GENERATION_COLUMNS,
+                         lambda r: r["generation"] <= generations, needed=generations)
+        rundir.keep_rows(self.dir / rundir.VARIATION, VARIATION_COLUMNS,
+                         lambda r: r["steps"] <= steps)
+
+    def _append(self, name: str, columns: tuple[str, ...], row: dict[str, object]) -> None:
+        rundir.append_row(self.dir / name, ",".join(_cell(row[c]) for c in columns))
 
     def generation(self, row: dict[str, object]) -> None:
-        self.generations.append(row)
+        self._append(rundir.GENERATIONS, GENERATION_COLUMNS, row)
 
     def variation(self, row: dict[str, object]) -> None:
-        self.variations.append(row)
+        self._append(rundir.VARIATION, VARIATION_COLUMNS, row)
 
     def best(self, individual: Individual) -> None:
-        write_npz(self.dir / "best.npz", individual.arrays())
-        write_json(self.dir / "best_body.json", {
+        rundir.write_npz(self.dir / rundir.BEST, individual.arrays())
+        rundir.write_json(self.dir / rundir.BEST_BODY, {
             "robot": self.body.robot, "squash": self.body.squash,
             "generation": individual.generation, "post_eval": individual.post_eval,
             "genes": individual.body.tolist(),
@@ -86,18 +61,18 @@ class RunRecorder:
         })
 
     def final(self, result: dict[str, object]) -> None:
-        write_json(self.dir / FINAL, result)
+        rundir.write_json(self.dir / FINAL, result)
 
     @staticmethod
     def supersede_final_in(run_dir: Path) -> None:
         """Before a finished run is extended: its final.json joins final_history.json (the
         re-tests at earlier budgets, oldest first), and the run has no final until its new end.
         Safe to repeat after a kill: a final already in the history is not added twice."""
-        path, history_path = Path(run_dir) / FINAL, Path(run_dir) / FINAL_HISTORY
-        if not path.exists():
+        path = Path(run_dir) / FINAL
+        final = rundir.read_final(run_dir)
+        if final is None:
             return
-        final = json.loads(path.read_text())
-        history = json.loads(history_path.read_text()) if history_path.exists() else []
+        history = rundir.read_final_history(run_dir)
         if final not in history:
-            write_json(history_path, [*history, final])
+            rundir.write_json(Path(run_dir) / FINAL_HISTORY, [*history, final])
         path.unlink()

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import json
 import math
 import shutil
 import subprocess
@@ -38,6 +37,7 @@ from typing import Any
 import numpy as np
 import pybullet as pb
 
+from coevolve import rundir
 from coevolve.body import ROBOTS, Body, make_body
 from coevolve.evolution.engine import EvolutionSettings, Individual
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
@@ -89,21 +89,11 @@ class Run:
 
 def run_config(run_dir: Path) -> dict[str, Any]:
     """The run's resolved config: provenance.json's copy, else .hydra/config.yaml."""
-    prov_path = run_dir / "provenance.json"
-    if prov_path.exists():
-        cfg = json.loads(prov_path.read_text()).get("config")
-        if cfg:
-            return cfg
-    hydra = run_dir / ".hydra" / "config.yaml"
-    if hydra.exists():
-        from omegaconf import OmegaConf
-
-        try:
-            return OmegaConf.to_container(OmegaConf.load(hydra), resolve=True)  # type: ignore[return-value]
-        except Exception as err:  # noqa: BLE001 - e.g. an unresolvable ${hydra:...}
-            raise RenderError(f"{hydra}: unreadable config ({err})") from err
-    raise RenderError(f"{run_dir}: no config (neither provenance.json nor .hydra/config.yaml); "
-                      "is it a coevolve run directory?")
+    cfg = rundir.run_config(run_dir)
+    if cfg is None:
+        raise RenderError(f"{run_dir}: no config (neither {rundir.PROVENANCE} nor "
+                          f"{rundir.CONFIG}); is it a coevolve run directory?")
+    return cfg
 
 
 def run_settings(run_dir: Path) -> EvolutionSettings:
@@ -111,11 +101,9 @@ def run_settings(run_dir: Path) -> EvolutionSettings:
     from coevolve.runner import settings_from
 
     settings = settings_from(run_config(run_dir))
-    body_json = run_dir / "best_body.json"
-    if body_json.exists():
-        squash = json.loads(body_json.read_text()).get("squash")
-        if squash and squash != settings.squash:  # pre_evolved: the source run's squash
-            settings = dataclasses.replace(settings, squash=squash)
+    squash = (rundir.read_best_body(run_dir) or {}).get("squash")
+    if squash and squash != settings.squash:  # pre_evolved: the source run's squash
+        settings = dataclasses.replace(settings, squash=squash)
     return settings
 
 
@@ -124,17 +112,15 @@ def load_run(run_dir: str | Path) -> Run:
     if not run_dir.is_dir():
         raise RenderError(f"{run_dir}: no such run directory")
     settings = run_settings(run_dir)
-    best = run_dir / "best.npz"
-    if not best.exists():
-        raise RenderError(f"{run_dir}: no best.npz yet (the run has not finished a generation)")
-    with np.load(best, allow_pickle=False) as z:
-        individual = Individual.from_arrays(z)
-    final = run_dir / "final.json"
-    returns = tuple(json.loads(final.read_text())["returns"]) if final.exists() else None
-    return Run(run_dir, settings, individual, returns)
+    best = rundir.read_best(run_dir)
+    if best is None:
+        raise RenderError(f"{run_dir}: no {rundir.BEST} yet (the run has not finished a "
+                          "generation)")
+    final = rundir.read_final(run_dir)
+    returns = tuple(final["returns"]) if final is not None else None
+    return Run(run_dir, settings, Individual.from_arrays(best), returns)
 
 
-# --------------------------------------------------------------------------------- camera
 def part_spans(client: int, uid: int) -> list[tuple[float, float, float]]:
     """(x min, x max, z min) of each part of the body that has a shape."""
     spans = []
@@ -538,7 +524,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.default:
             return _default(args)
         return _render(args)
-    except RenderError as err:
+    except (RenderError, rundir.RunDirError) as err:
         print(f"render: {err}", file=sys.stderr)
         return 2
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import fcntl
-import json
 import logging
 import os
 import socket
@@ -18,16 +17,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
 
-from coevolve import numerics, provenance
+from coevolve import numerics, provenance, rundir
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, validate
-from coevolve.evolution.engine import CHECKPOINT, Evolution, EvolutionSettings
+from coevolve.evolution.engine import Evolution, EvolutionSettings
 from coevolve.evolution.es import ESSettings
-from coevolve.files import write_json
-from coevolve.records import FINAL, RunRecorder
+from coevolve.records import RunRecorder
+from coevolve.rundir import FINAL, HydraRecord, RunDirError, WriteError
 from coevolve.world import TASKS, WorldSettings
 
 log = logging.getLogger("coevolve")
@@ -87,7 +85,7 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
     where = where or f"condition.source={path}"
     if not path.is_dir():
         raise RunError(f"{where}: no such run directory")
-    prov = provenance.read(path)
+    prov = rundir.read_provenance(path)
     if prov is None:
         raise RunError(f"{where}: not a coevolve run (no provenance.json)")
     if prov.get("robot") != robot:
@@ -95,12 +93,13 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
     if prov.get("condition") != "coevolving":
         raise RunError(f"{where} is a {prov.get('condition')} run; pre_evolved needs a "
                        "co-evolving run")
-    if prov.get("status") != "finished" or not (path / "final.json").exists():
+    if prov.get("status") != "finished" or rundir.read_final(path) is None:
         raise RunError(f"{where} is not finished (status: {prov.get('status')}); finish it "
                        "first (re-run its command to resume it)")
-    body = json.loads((path / "best_body.json").read_text())
-    with np.load(path / "best.npz", allow_pickle=False) as best:
-        genes = best["body_genes"].tolist()
+    body, best = rundir.read_best_body(path), rundir.read_best(path)
+    if body is None or best is None:
+        raise RunError(f"{where} is finished but has no {rundir.BEST_BODY} or {rundir.BEST}")
+    genes = best["body_genes"].tolist()
     src_robot = (prov.get("config") or {}).get("robot", {})
     for key in ("change_rate", "angle_range", "limit_range", "start_lift"):
         if src_robot.get(key) != cfg["robot"].get(key):
@@ -133,7 +132,7 @@ def _budget_rule(run_dir: Path, prov: dict[str, Any], budget: int) -> str:
     finished and a run to `budget` ends at its last generation too), "extend" (its budget
     changes and it goes on). Refused when a run to `budget` would have stopped before the last
     generation it has already done."""
-    steps = _steps(run_dir)
+    steps = rundir.steps_done(run_dir)
     reached = steps[-2] if len(steps) > 1 else 0  # a run to more than this ends at steps[-1]
     recorded = prov.get("budget_steps")
     if budget <= reached and budget != recorded:
@@ -149,26 +148,26 @@ def _budget_rule(run_dir: Path, prov: dict[str, Any], budget: int) -> str:
     return "extend"
 
 
-def _restore_hydra_record(run_dir: Path, prov: dict[str, Any]) -> None:
-    """Hydra rewrote .hydra/ for this invocation; put back the record of the run it holds."""
-    hydra_dir = run_dir / ".hydra"
-    if hydra_dir.is_dir() and prov.get("config") is not None:
-        OmegaConf.save(OmegaConf.create(prov["config"]), hydra_dir / "config.yaml")
-        OmegaConf.save(OmegaConf.create(prov.get("overrides") or []), hydra_dir / "overrides.yaml")
+def _record_of(prov: dict[str, Any], invocation: HydraRecord | None) -> HydraRecord:
+    """The .hydra/ record of a resumed run: its own config and overrides (from provenance.json,
+    the budget as extended), with this invocation's hydra.yaml."""
+    return HydraRecord(OmegaConf.to_yaml(OmegaConf.create(prov["config"])),
+                       OmegaConf.to_yaml(OmegaConf.create(prov.get("overrides") or [])),
+                       invocation.hydra if invocation is not None else None)
 
 
 def _nothing_computed(run_dir: Path, prov: dict[str, Any]) -> bool:
     """A previous attempt that failed before its first generation (say, a missing pre-evolved
     source): it holds no results, so a corrected config may start there afresh."""
     return (prov.get("status") == "failed" and not prov.get("steps_done")
-            and not (run_dir / CHECKPOINT).exists() and _steps_done(run_dir) == 0)
+            and not rundir.has_checkpoint(run_dir) and _steps_done(run_dir) == 0)
 
 
 @contextlib.contextmanager
 def _exclusive(run_dir: Path) -> Iterator[None]:
     """Hold the run directory's lock, so two processes (a sweep re-run while the first one's
     Slurm jobs still run) never write one run. The kernel drops it when the process dies."""
-    path = run_dir / ".lock"
+    path = run_dir / rundir.LOCK
     with open(path, "a+") as f:
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -188,17 +187,32 @@ def _exclusive(run_dir: Path) -> Iterator[None]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None) -> dict[str, Any]:
+def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None,
+        hydra: HydraRecord | None = None) -> dict[str, Any]:
     """Run (or resume, or recognise as finished) the run of `cfg` in `run_dir`.
 
+    `hydra`: this invocation's .hydra/ record, when Hydra runs it (`python -m coevolve`); it is
+    written, and the job's log file opened, only once the directory is known to be this run's.
     Returns a summary: {"status": "finished" | "already finished", "started_as": "new" |
-    "resumed" | None, "final": {...}}.
+    "resumed" | "extended" | None, "final": {...}}.
     """
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     validate(cfg)
     resolved = plain(cfg)
-    prov = provenance.read(run_dir)
+    try:
+        return _decide(resolved, run_dir, list(overrides or []), hydra)
+    except RunDirError as err:  # a damaged file of the run directory: one line, named
+        raise RunError(str(err)) from None
+    except WriteError as err:
+        raise RunError(f"{err}; free space (or make it writable), then run the same command "
+                       "again: it resumes from the run's last checkpoint") from None
+
+
+def _decide(resolved: dict[str, Any], run_dir: Path, overrides: list[str],
+            hydra: HydraRecord | None) -> dict[str, Any]:
+    """New, resumed, extended, already finished or refused; nothing is written to a directory
+    before it is known to be this run's."""
+    prov = rundir.read_provenance(run_dir) if run_dir.is_dir() else None
     if prov is not None and _nothing_computed(run_dir, prov):
         log.info("%s: its last attempt failed before computing anything (%s); starting afresh",
                  run_dir, prov.get("error"))
@@ -206,23 +220,29 @@ def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None) -> d
     if prov is not None:
         diffs = _differences(prov.get("config") or {}, resolved)
         if diffs:
-            _restore_hydra_record(run_dir, prov)
             raise RunError(f"{run_dir} holds another experiment; not touching it. Differences: "
                            + "; ".join(diffs) + ". Choose another directory "
                            "(hydra.run.dir=... or hydra.sweep.dir=...).")
         budget = _budget_rule(run_dir, prov, resolved["budget"]["steps"])
-        if prov.get("status") == "finished" and budget != "extend" and (run_dir / FINAL).exists():
-            _restore_hydra_record(run_dir, prov)
+        final = rundir.read_final(run_dir)
+        if prov.get("status") == "finished" and budget != "extend" and final is not None:
             log.info("%s is already finished (%s steps); nothing to do", run_dir,
                      prov.get("steps_done"))
-            return {"status": "already finished", "started_as": None,
-                    "final": json.loads((run_dir / FINAL).read_text())}
+            return {"status": "already finished", "started_as": None, "final": final}
+    blocked = rundir.unwritable(run_dir)
+    if blocked is not None:
+        raise RunError(rundir.unwritable_message(run_dir, blocked))
+    run_dir.mkdir(parents=True, exist_ok=True)
     with _exclusive(run_dir):
-        return _run(resolved, run_dir, prov, list(overrides or []))
+        if prov is None and hydra is not None:
+            rundir.write_hydra_record(run_dir, hydra)
+        log_file = rundir.job_log(run_dir) if hydra is not None else contextlib.nullcontext()
+        with log_file:
+            return _run(resolved, run_dir, prov, overrides, hydra)
 
 
 def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
-         overrides: list[str]) -> dict[str, Any]:
+         overrides: list[str], hydra: HydraRecord | None) -> dict[str, Any]:
     started_as = "new" if prov is None else "resumed"
     computes_with = numerics.state()
     for problem in numerics.problems(computes_with):
@@ -258,15 +278,19 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
             "at": provenance.now(), "git": provenance.git_state(), **provenance.machine(),
             "numerics": computes_with, "overrides": overrides}]
         prov |= {"status": "running", "error": None, "ended": None}
-        _restore_hydra_record(run_dir, prov)
-    write_json(run_dir / "provenance.json", prov)
+        if hydra is not None or (run_dir / rundir.HYDRA_DIR).is_dir():
+            rundir.write_hydra_record(run_dir, _record_of(prov, hydra))
+        if not rundir.has_checkpoint(run_dir) and _steps_done(run_dir):
+            log.warning("%s has rows but no checkpoint: computing it again from its first "
+                        "generation (to the same rows)", run_dir)
+    rundir.write_provenance(run_dir, prov)
     try:
         # inside the try: a bad pre-evolved source marks this run failed, named in the summary
         found = source_dir(resolved)
         source = load_source(found[0], resolved, found[1]) if found is not None else None
         if source is not None:
             prov["source"] = {k: source[k] for k in ("dir", "commit", "squash")}
-            write_json(run_dir / "provenance.json", prov)
+            rundir.write_provenance(run_dir, prov)
             if source["squash"] != resolved["body"]["squash"]:
                 log.info("the body is squashed with %s, as in its source %s (body.squash=%s "
                          "does not apply to a pre-evolved body)", source["squash"],
@@ -276,42 +300,27 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
                                dict(settings.body_options))
         final = Evolution(settings, run_dir, recorder).run()
         if final is None:  # the checkpoint says finished: killed before provenance said so
-            if not (run_dir / FINAL).exists():
+            final = rundir.read_final(run_dir)
+            if final is None:
                 raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing")
-            final = json.loads((run_dir / FINAL).read_text())
     except BaseException as err:
         error = f"{type(err).__name__}: {err}"
         if not isinstance(err, Exception):  # Ctrl-C, or submitit requeuing a timed-out job
             error = f"interrupted ({error}); the same command resumes it"
-        prov |= {"status": "failed", "error": error,
-                 "ended": provenance.now(), "steps_done": _steps_done(run_dir)}
-        write_json(run_dir / "provenance.json", prov)
+        try:
+            prov |= {"status": "failed", "error": error,
+                     "ended": provenance.now(), "steps_done": _steps_done(run_dir)}
+            rundir.write_provenance(run_dir, prov)
+        except (WriteError, RunDirError) as also:  # the disk is full: say the first error
+            log.warning("%s; it still says %r", also, "running")
         raise
     prov |= {"status": "finished", "ended": provenance.now(), "steps_done": final["steps"]}
-    write_json(run_dir / "provenance.json", prov)
+    rundir.write_provenance(run_dir, prov)
     return {"status": "finished", "started_as": started_as, "final": final}
 
 
-def _steps(run_dir: Path) -> list[int]:
-    """The cumulative steps of every complete generations.csv row."""
-    path = run_dir / "generations.csv"
-    if not path.exists():
-        return []
-    text = path.read_text()
-    lines = text.split("\n")[1:]
-    if text and not text.endswith("\n"):
-        lines = lines[:-1]  # cut mid-write
-    out = []
-    for line in lines:
-        try:
-            out.append(int(line.split(",")[1]))
-        except (IndexError, ValueError):
-            continue
-    return out
-
-
 def _steps_done(run_dir: Path) -> int:
-    steps = _steps(run_dir)
+    steps = rundir.steps_done(run_dir)
     return steps[-1] if steps else 0
 
 

@@ -9,7 +9,6 @@ directory (a refused directory holding another experiment) as well as the others
 from __future__ import annotations
 
 import atexit
-import json
 import logging
 import sys
 from pathlib import Path
@@ -20,22 +19,17 @@ from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from coevolve import provenance
+from coevolve import provenance, rundir
 
 log = logging.getLogger("coevolve")
 
-JOBS = ".jobs"  # under the sweep dir: one record per job of the latest sweep command
 
-
-def read_jobs(sweep_dir: Path) -> list[dict[str, Any]]:
-    """The job records of the latest sweep command over `sweep_dir`, in job order."""
-    records = []
-    for path in (Path(sweep_dir) / JOBS).glob("*.json"):
-        try:
-            records.append(json.loads(path.read_text()))
-        except (OSError, json.JSONDecodeError):
-            continue
-    return sorted(records, key=lambda r: r.get("job", 0))
+def _jobs(sweep_dir: Path) -> list[dict[str, Any]]:
+    """This sweep command's job records; one that cannot be read is said, not skipped."""
+    jobs, unreadable = rundir.read_jobs(sweep_dir)
+    for problem in unreadable:
+        log.warning("%s", problem)
+    return jobs
 
 
 def _name(run_dir: str | None, sweep_dir: Path) -> str:
@@ -115,15 +109,12 @@ class SweepSummary(Callback):
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         self.sweep_dir = Path(config.hydra.sweep.dir)
-        for old in (self.sweep_dir / JOBS).glob("*.json"):  # a previous command's records
-            old.unlink(missing_ok=True)
+        rundir.clear_jobs(self.sweep_dir)  # a previous command's records
         atexit.register(self._stopped_early)
 
     def on_job_end(self, config: DictConfig, job_return: JobReturn, **kwargs: Any) -> None:
         if config.hydra.mode != RunMode.MULTIRUN:
             return
-        from coevolve.files import write_json
-
         value = job_return._return_value  # .return_value re-raises a failed job's exception
         if job_return.status == JobStatus.FAILED:
             value = {"status": "failed", "error": f"{type(value).__name__}: {value}"}
@@ -133,14 +124,16 @@ class SweepSummary(Callback):
                   "status": value.get("status", "unknown"),
                   "started_as": value.get("started_as"), "error": value.get("error"),
                   "ended": provenance.now()}
-        jobs = Path(config.hydra.sweep.dir) / JOBS
-        jobs.mkdir(parents=True, exist_ok=True)
-        write_json(jobs / f"{record['job']}.json", record)
+        try:
+            rundir.write_job(Path(config.hydra.sweep.dir), record)
+        except rundir.WriteError as err:  # never stop the sweep: the summary misses this job
+            log.error("job %s (%s) %s: %s", record["job"], record["status"], err,
+                      record["error"] or "")
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
         self.sweep_dir = None
-        text, failed = summarise(sweep_dir, read_jobs(sweep_dir))
+        text, failed = summarise(sweep_dir, _jobs(sweep_dir))
         print(text, flush=True)
         if failed:
             sys.exit(1)
@@ -149,7 +142,7 @@ class SweepSummary(Callback):
         if self.sweep_dir is None:  # the sweep reached its end and printed its summary
             return
         try:
-            text, _ = summarise(self.sweep_dir, read_jobs(self.sweep_dir), complete=False)
+            text, _ = summarise(self.sweep_dir, _jobs(self.sweep_dir), complete=False)
         except Exception as err:  # on the way out: never mask the error that stopped the sweep
             text = f"sweep {self.sweep_dir} stopped early (no summary: {err})"
         print(text, file=sys.stderr, flush=True)

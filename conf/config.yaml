@@ -7,10 +7,12 @@ defaults:
   - budget: smoke
   - _self_
   - override hydra/help: coevolve
+  - override hydra/job_logging: coevolve
 
 seed: 0
 
 hydra:
+  output_subdir: null  # .hydra/ is written by the run layer once the directory is known to be the run's
   run:
     dir: outputs/${budget.name}/${robot.name}/${condition.name}/seed_${seed}
   sweep:

@@ -32,11 +32,10 @@ from coevolve.evolution.evaluation import (
 )
 from coevolve.evolution.genome import Genome
 from coevolve.evolution.seeds import CENTROID, Purpose, Seeding, chance, run_stream, seed_for
-from coevolve.files import write_npz
+from coevolve.rundir import CHECKPOINT, read_checkpoint, write_checkpoint
 from coevolve.world import TASKS, Task, WorldSettings
 
 log = logging.getLogger("coevolve")
-CHECKPOINT = "checkpoint.npz"
 
 
 @dataclass(frozen=True)
@@ -163,13 +162,12 @@ class Evolution:
                   "centroid_snapshot": self.centroid_snapshot,
                   "wall_time": np.array(self.wall_offset + time.monotonic() - self._t0),
                   "finished": np.array(self.finished)}
-        write_npz(self.state_dir / CHECKPOINT, state)
+        write_checkpoint(self.state_dir, state)
         self._last_save = time.monotonic()
 
-    def _load(self, path: Path) -> None:
+    def _load(self, a: dict[str, np.ndarray]) -> bool:
+        """Take the state of a checkpoint's arrays (KeyError or ValueError if it lacks one)."""
         self._fresh()
-        with np.load(path, allow_pickle=False) as z:
-            a = {k: z[k] for k in z.files}
         self.es.load_state_dict({k[3:]: v for k, v in a.items() if k.startswith("es_")})
         self.normaliser = Normaliser.from_state(
             {k[5:]: v for k, v in a.items() if k.startswith("norm_")})
@@ -183,14 +181,13 @@ class Evolution:
         self.centroid_snapshot = a["centroid_snapshot"]
         self.wall_offset = float(a["wall_time"])
         self.finished = bool(a["finished"])
+        return True
 
     # --------------------------------------------------------------------------------- run
     def run(self) -> dict[str, object] | None:
         """Evolve until the budget is spent (or resume to it); return the final re-test."""
         self._t0 = time.monotonic()
-        checkpoint = self.state_dir / CHECKPOINT
-        if checkpoint.exists():
-            self._load(checkpoint)
+        if read_checkpoint(self.state_dir, self._load):
             if self.finished and self.steps >= self.s.budget_steps:
                 log.info("run already finished (%d generations, %d steps): nothing to do",
                          self.es.generation, self.steps)
