@@ -43,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.grid_points < 1 or (args.grid_step is not None and args.grid_step <= 0):
         print("analysis: --grid-points must be >= 1 and --grid-step > 0", file=sys.stderr)
         return 2
-    from .pipeline import analyse
+    from .pipeline import NoRuns, analyse
 
     options = Options(
         include_unfinished=args.include_unfinished, resamples=args.resamples,
@@ -55,10 +55,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as exc:
         print(f"analysis: {exc}", file=sys.stderr)
         return 2
+    except NoRuns as exc:
+        print(f"analysis: {exc}", file=sys.stderr)
+        return 1
     runs, sel = ctx.data.runs, ctx.selection
     print(f"analysis: {len(runs)} runs found, {len(sel.included)} used, "
           f"{len(sel.excluded)} excluded")
-    for w in sel.warnings + ctx.data.problems:
+    for w in sel.warnings + ctx.data.problems + ctx.not_compared:
         print(f"analysis: warning: {w}", file=sys.stderr)
     for f in figures:
         if f.missing:

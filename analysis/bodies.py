@@ -10,13 +10,14 @@ by `coevolve.render` (PyBullet's software renderer, no display), about 10 ms a b
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from coevolve import rundir
 
 from .context import Context, FigureResult
 from .figures import DPI, register_figure, robot_label
@@ -42,16 +43,11 @@ def _body_options(row: pd.Series) -> dict[str, float]:
 
 def _read_best(path: Path) -> tuple[np.ndarray, float, str | None] | None:
     """(body genes, post-evaluation, squash) of a run's best individual, or None."""
-    best = path / "best.npz"
-    if not best.exists():
+    best = rundir.read_best(path)
+    if best is None:
         return None
-    with np.load(best, allow_pickle=False) as z:
-        genes, post_eval = np.array(z["body_genes"], dtype=float), float(z["post_eval"])
-    squash = None
-    body_json = path / "best_body.json"
-    if body_json.exists():
-        squash = json.loads(body_json.read_text()).get("squash")
-    return genes, post_eval, squash
+    squash = (rundir.read_best_body(path) or {}).get("squash")
+    return np.array(best["body_genes"], dtype=float), float(best["post_eval"]), squash
 
 
 def _why_none(ctx: Context, robot: str) -> str:
@@ -75,8 +71,8 @@ def _entries(ctx: Context, robot: str, notes: list[str]) -> list[dict[str, Any]]
     for _, row in inc.iterrows():
         try:
             best = _read_best(Path(row["path"]))
-        except (OSError, ValueError, KeyError) as exc:
-            notes.append(f"{robot} {row['path']}: unreadable best individual ({exc})")
+        except rundir.RunDirError as exc:
+            notes.append(f"{robot}: {exc}")
             continue
         if best is None:
             without += 1

@@ -43,6 +43,7 @@ class Context:
     final: pd.DataFrame  # tidy final values: run_id, robot, condition, seed, measure, value
     groups: pd.DataFrame  # per-group summary of the final measures
     comparisons: pd.DataFrame  # Mann–Whitney / Bonferroni / A12 table
+    not_compared: list[str] = field(default_factory=list)  # families that shrank, and why
     timings: dict[str, float] = field(default_factory=dict)
 
     def availability(self, robot: str, condition: str, what: str = "curves") -> str | None:
@@ -57,6 +58,9 @@ class Context:
             return "no runs found"
         inc = self.selection.included
         inc = inc[(inc["robot"] == robot) & (inc["condition"] == condition)]
+        if inc.empty and found["problem"].notna().all():
+            return (f"{len(found)} runs found, all left out for a damaged file or a config, "
+                    "provenance and directory name that disagree (see Warnings)")
         if inc.empty:
             counts = found["status"].value_counts()
             listed = ", ".join(f"{n} {s}" for s, n in counts.items())

@@ -1,41 +1,34 @@
 """Find run directories and load them into tidy DataFrames.
 
-Reads only the run-directory contract (`docs/run-directory.md`). Every run found is kept in the
-inventory with its status, so the report can say what was excluded and why; `select` decides which
-runs enter the statistics.
+Reads only the run-directory contract (`docs/run-directory.md`), through its validating readers
+(`coevolve.rundir`). Every run found is kept in the inventory with its status, so the report can say
+what was excluded and why; `select` decides which runs enter the statistics. A run with a damaged
+file, or whose config, provenance and directory name disagree on what it is, is never used.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-import yaml
 
-RUN_MARKERS = ("generations.csv", "provenance.json")
+from coevolve import rundir
+
 FINISHED, FAILED, UNFINISHED = "finished", "failed", "unfinished"
 
 #: Per-run columns of the inventory (config columns follow them).
 RUN_COLUMNS = [
-    "run_id", "robot", "condition", "seed", "status", "error", "reason", "path",
+    "run_id", "robot", "condition", "seed", "status", "error", "reason", "problem", "path",
     "commit", "dirty", "budget_steps", "steps_done", "n_generations", "first_steps", "last_steps",
     "final_best_post_eval", "final_retest", "final_retest_std", "final_episodes", "has_variation",
 ]
 #: Identity columns copied onto every row of the per-generation and variation tables.
 KEY_COLUMNS = ["run_id", "robot", "condition", "seed", "status"]
-
-try:  # the C loader is ~10x faster; fall back silently where libyaml is missing
-    _YamlLoader: Any = yaml.CSafeLoader
-except AttributeError:  # pragma: no cover
-    _YamlLoader = yaml.SafeLoader
-
 
 @dataclass
 class Dataset:
@@ -56,27 +49,8 @@ class Dataset:
 
 
 def find_run_dirs(dirs: Iterable[str | Path]) -> list[Path]:
-    """Every directory under `dirs` holding `generations.csv` or `provenance.json`.
-
-    Recursive, because sweeps nest (`<sweep>/<robot>/<condition>/seed_<n>`) and single runs don't;
-    hidden directories (`.hydra`) are skipped and a run's own subdirectories are not searched.
-    The same run reached twice (overlapping arguments) is listed once.
-    """
-    seen: set[Path] = set()
-    found: list[Path] = []
-    for top in dirs:
-        top = Path(top)
-        if not top.is_dir():
-            raise FileNotFoundError(f"sweep directory {top} does not exist or is not a directory")
-        for root, subdirs, files in os.walk(top):
-            subdirs[:] = sorted(d for d in subdirs if not d.startswith("."))
-            if any(marker in files for marker in RUN_MARKERS):
-                resolved = Path(root).resolve()
-                if resolved not in seen:
-                    seen.add(resolved)
-                    found.append(Path(root))
-                subdirs[:] = []
-    return found
+    """Every run directory under `dirs` (`coevolve.rundir.find_runs`)."""
+    return rundir.find_runs(dirs)
 
 
 def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -93,77 +67,39 @@ def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _read_json(path: Path, problems: list[str]) -> dict[str, Any] | None:
-    if not path.exists():
-        return None
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        problems.append(f"{path}: unreadable JSON ({exc})")
-        return None
-    return data if isinstance(data, dict) else None
-
-
-def _read_config(path: Path, problems: list[str]) -> dict[str, Any]:
-    if not path.exists():
-        return {}
-    try:
-        text = path.read_text()
-        cfg = yaml.load(text, Loader=_YamlLoader) or {}
-        if "${" in text:  # Hydra may store interpolations; resolve what can be resolved
-            try:
-                from omegaconf import OmegaConf
-
-                cfg = OmegaConf.to_container(OmegaConf.create(cfg), resolve=True)
-            except Exception:  # noqa: BLE001 - unresolvable (e.g. ${hydra:...}): keep raw text
-                pass
-    except (OSError, yaml.YAMLError) as exc:
-        problems.append(f"{path}: unreadable YAML ({exc})")
-        return {}
-    return cfg if isinstance(cfg, dict) else {}
-
-
-def _read_csv(path: Path, problems: list[str], required: tuple[str, ...]) -> pd.DataFrame | None:
-    """Read a CSV that is flushed as a run goes: a last line without newline is a partial write."""
-    if not path.exists():
-        return None
-    try:
-        raw = path.read_bytes()
-        if raw and not raw.endswith(b"\n"):
-            raw = raw[: raw.rfind(b"\n") + 1]
-        if not raw.strip():
+def _reading(path: Path, problems: list[str]) -> Callable[[Callable[[Path], Any]], Any]:
+    """A reader of the run at `path` that notes a damaged file as a problem and gives None."""
+    def read(reader: Callable[[Path], Any]) -> Any:
+        try:
+            return reader(path)
+        except rundir.RunDirError as err:
+            problems.append(str(err))
             return None
-        from io import BytesIO
-
-        df = pd.read_csv(BytesIO(raw))
-    except (OSError, ValueError) as exc:
-        problems.append(f"{path}: unreadable CSV ({exc})")
-        return None
-    missing = [c for c in required if c not in df.columns]
-    if missing:
-        problems.append(f"{path}: missing columns {missing}")
-        return None
-    for col in df.columns:
-        if not pd.api.types.is_numeric_dtype(df[col]):
-            df[col] = pd.to_numeric(df[col], errors="coerce")
-    df = df.dropna(subset=list(required))
-    return df
-
-
-def _seed_from_path(path: Path) -> int | None:
-    m = re.fullmatch(r"seed[_=-]?(\d+)", path.name)
-    return int(m.group(1)) if m else None
+    return read
 
 
 def read_run(path: Path, run_id: int, problems: list[str]):
-    """One run → (inventory row, flat config, generations frame or None, variation or None)."""
-    prov = _read_json(path / "provenance.json", problems) or {}
-    cfg = flatten(_read_config(path / ".hydra" / "config.yaml", problems))
-    final = _read_json(path / "final.json", problems)
+    """One run → (inventory row, flat config, generations frame or None, variation or None).
+
+    `problems` gets a line for each damaged file and for each disagreement between the config,
+    provenance and the directory name; the row's `problem` says why the run cannot be used."""
+    own: list[str] = []
+    read = _reading(path, own)
+    prov = read(rundir.read_provenance) or {}
+    raw_cfg = read(rundir.read_config) or {}
+    cfg = flatten(raw_cfg)
+    final = read(rundir.read_final)
+    gens = read(rundir.read_generations)
+    var = read(rundir.read_variation)
+    disagreements = rundir.identity_disagreements(path, raw_cfg, prov)
+    own += [f"{path}: {d}; left out (which is it?)" for d in disagreements]
+    if gens is not None and "best_post_eval" not in gens.columns:
+        own.append(f"{path / rundir.GENERATIONS}: has no column best_post_eval")
+    problems += own
 
     robot = cfg.get("robot.name", prov.get("robot"))
     condition = cfg.get("condition.name", prov.get("condition"))
-    seed = cfg.get("seed", prov.get("seed", _seed_from_path(path)))
+    seed = cfg.get("seed", prov.get("seed", rundir.seed_from_path(path)))
     budget = cfg.get("budget.steps", prov.get("budget_steps"))
 
     state = prov.get("status")
@@ -182,18 +118,10 @@ def read_run(path: Path, run_id: int, problems: list[str]):
         else:
             reason = f"status {state!r}, {prov.get('steps_done', '?')} of {budget} steps"
 
-    gens = _read_csv(path / "generations.csv", problems, ("steps", "best_post_eval"))
-    if gens is not None and len(gens):
-        if "generation" in gens.columns:  # a resumed run may repeat a generation: keep the last
-            gens = gens.drop_duplicates("generation", keep="last").sort_values("generation")
-        gens = gens.sort_values("steps", kind="stable").reset_index(drop=True)
-    elif gens is not None:
+    if gens is not None and (not len(gens) or "best_post_eval" not in gens.columns):
         gens = None
-    if gens is None and status == FINISHED:
+    if gens is None and status == FINISHED and not own:
         problems.append(f"{path}: finished but has no generations.csv rows")
-    var = _read_csv(path / "variation.csv", problems, ("steps",))
-    if var is not None:
-        var = var.sort_values("steps", kind="stable").reset_index(drop=True)
 
     git = prov.get("git") or {}
     row: dict[str, Any] = {
@@ -204,6 +132,7 @@ def read_run(path: Path, run_id: int, problems: list[str]):
         "status": status,
         "error": error,
         "reason": reason,
+        "problem": "; ".join(own) or None,
         "path": str(path),
         "commit": git.get("commit"),
         "dirty": git.get("dirty"),
@@ -289,15 +218,19 @@ class Selection:
 def select(data: Dataset, include_unfinished: bool = False) -> Selection:
     """Finished runs only by default; with `include_unfinished`, failed and unfinished runs too.
 
-    Runs whose robot or condition cannot be identified are always left out. Warnings cover what
+    Runs whose robot or condition cannot be identified, or with a problem (a damaged file, a
+    config, provenance and directory name that disagree), are always left out. Warnings cover what
     would silently bias a comparison: a seed counted twice, runs from different code versions or
     a dirty work tree in one group, different budgets in one group.
     """
     runs = data.runs
     known = runs["robot"].notna() & runs["condition"].notna()
-    keep = known & (runs["status"].eq(FINISHED) | include_unfinished)
+    sound = runs["problem"].isna()
+    keep = known & sound & (runs["status"].eq(FINISHED) | include_unfinished)
     included, excluded = runs[keep], runs[~keep].copy()
     excluded.loc[~known[~keep], "reason"] = "robot or condition unknown (no config/provenance)"
+    damaged = ~sound[~keep]
+    excluded.loc[damaged, "reason"] = excluded.loc[damaged, "problem"]
     return Selection(included, excluded, group_warnings(included), include_unfinished)
 
 

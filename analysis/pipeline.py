@@ -16,6 +16,10 @@ from .context import Context, FigureResult, Options
 from .load import Dataset, load, select
 
 
+class NoRuns(LookupError):
+    """Nothing to analyse: the directories hold no run."""
+
+
 def grids_for(runs: pd.DataFrame, options: Options) -> dict[str, np.ndarray]:
     """One grid per robot, ending at the robot's budget (largest `budget.steps` among its runs).
 
@@ -62,7 +66,8 @@ def compute(data: Dataset, options: Options | None = None) -> Context:
             a, grids, n_resamples=options.curve_resamples, seed=options.seed,
             confidence=options.confidence, purpose=f"variation-{kind}",
         )
-        parts.append(c.assign(kind=kind))
+        if len(c):  # an empty part would turn every column of the concatenation to object
+            parts.append(c.assign(kind=kind))
     variation_curves = (
         pd.concat(parts, ignore_index=True)
         if parts
@@ -79,6 +84,7 @@ def compute(data: Dataset, options: Options | None = None) -> Context:
     return Context(
         data=data, selection=sel, options=options, grids=grids, curves=curves,
         variation_curves=variation_curves, final=final, groups=groups, comparisons=comparisons,
+        not_compared=stats.comparisons_not_made(final),
         timings={"curves_seconds": t1 - t0, "final_stats_seconds": t2 - t1},
     )
 
@@ -110,6 +116,9 @@ def analyse(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     data = load(dirs)
+    if data.runs.empty:
+        raise NoRuns("no runs under " + ", ".join(str(d) for d in data.sources)
+                     + " (no run directory holds provenance.json or generations.csv)")
     t1 = time.perf_counter()
     ctx = compute(data, options)
     t2 = time.perf_counter()

@@ -154,11 +154,13 @@ def _groups_md(ctx: Context) -> str:
 
 def _comparisons_md(ctx: Context) -> str:
     c = ctx.comparisons
+    shrank = "".join(f"\n- {line}" for line in ctx.not_compared)
     if c.empty:
-        return "No comparison could be made (each needs both groups to have data)."
+        return "No comparison could be made (each needs both groups to have data)." + shrank
     parts = [
         "Two-sided Mann–Whitney U tests; Bonferroni correction over the comparisons made for a "
         "robot on a measure (p × family size, capped at 1); A12 = P(a > b) + 0.5 P(a = b)."
+        + shrank
     ]
     for measure, desc in MEASURES.items():
         cm = c[c["measure"] == measure].assign(
@@ -288,7 +290,7 @@ def write_report(ctx: Context, figures: list[FigureResult], out: Path) -> Path:
             lines += [md_table(odd, [("robot", "robot"), ("condition", "condition"),
                                      ("seed", "seed"), ("status", "status"),
                                      ("reason", "reason"), ("path", "path")]), ""]
-    warnings = sel.warnings + ctx.data.problems
+    warnings = sel.warnings + ctx.data.problems + ctx.not_compared
     lines += ["## Warnings", ""]
     lines += [f"- {w}" for w in warnings] if warnings else ["None."]
     lines.append("")

@@ -201,6 +201,31 @@ def summarise_groups(
     return out.reset_index(drop=True)
 
 
+def comparisons_not_made(values: pd.DataFrame) -> list[str]:
+    """One line per robot whose Bonferroni family shrank: the paper's comparisons that could not
+    be made (a group without data) and the family size the made ones were corrected for."""
+    lines = []
+    for robot, g in values.groupby("robot", sort=False):
+        shrunk = {}
+        for measure, gm in g.groupby("measure"):
+            present = set(gm["condition"])
+            planned = comparisons_for(str(robot), present)
+            missing = [(a, b) for a, b in planned if a not in present or b not in present]
+            if missing:
+                shrunk[measure] = (planned, missing, present)
+        for measure, (planned, missing, present) in shrunk.items():
+            absent = sorted({c for pair in missing for c in pair} - present, key=condition_sort_key)
+            made = len(planned) - len(missing)
+            family = (f"the Bonferroni family shrank from {len(planned)} to {made} (p × {made})"
+                      if made else f"none of its {len(planned)} comparisons could be made")
+            lines.append(
+                f"{robot}, {MEASURES.get(str(measure), measure)}: {family}; not compared: "
+                + ", ".join(f"{a} vs {b}" for a, b in missing)
+                + f" (no {', '.join(absent)} data)"
+            )
+    return lines
+
+
 def compare_groups(values: pd.DataFrame, *, alpha: float = ALPHA) -> pd.DataFrame:
     """The paper's comparisons on each final measure, Bonferroni-corrected per robot and measure.
 

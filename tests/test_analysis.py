@@ -306,14 +306,26 @@ def test_failed_run_excluded_by_default_and_included_with_flag(mixed_sweep):
     assert fixed["n"].max() == 5 and fixed["n"].iloc[-1] == 3  # the two stopped runs drop out
 
 
-def test_truncated_last_line_and_resumed_duplicate_generation(tmp_path):
+def test_a_cut_last_line_is_not_yet_a_row(tmp_path):
     run = write_run(tmp_path / "r", steps=[10, 20, 30], post_eval=[1, 2, 3], budget_steps=30)
-    text = (run / "generations.csv").read_text().splitlines()
-    dup = text[2]  # generation 2 written again after a resume
-    (run / "generations.csv").write_text("\n".join([*text, dup]) + "\n4,4")  # partial write
+    text = (run / "generations.csv").read_text()
+    (run / "generations.csv").write_text(text + "4,4")  # a run killed while appending
     data = load.load([tmp_path])
     g = data.generations
     assert list(g["generation"]) == [1, 2, 3] and list(g["steps"]) == [10, 20, 30]
+    assert data.problems == []
+
+
+def test_a_repeated_generation_is_reported_not_dropped(tmp_path):
+    """A resumed run truncates its rows back to its checkpoint, so a repeated generation is
+    damage: said, and the run left out (it used to be deduplicated silently)."""
+    run = write_run(tmp_path / "r", steps=[10, 20, 30], post_eval=[1, 2, 3], budget_steps=30)
+    text = (run / "generations.csv").read_text().splitlines()
+    (run / "generations.csv").write_text("\n".join([*text, text[2]]) + "\n")
+    data = load.load([tmp_path])
+    [problem] = data.problems
+    assert "generations.csv: line 5: generation 2 is not the row's number" in problem
+    assert load.select(data).included.empty
 
 
 def test_duplicate_seeds_mixed_versions_and_dirty_are_warned(tmp_path):
