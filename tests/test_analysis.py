@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -526,3 +527,90 @@ def test_python_m_analysis_entry_point(tmp_path):
     runs = pd.read_csv(tmp_path / "o" / "runs.csv")
     assert runs.loc[0, "status"] == "finished"
     assert json.loads((tmp_path / "one" / "final.json").read_text())["episodes"] == 10
+
+
+# ------------------------------------------------------- issue 9: what analysis must not hide
+def test_a_malformed_generations_row_is_reported_never_shifted(tmp_path):
+    """An extra field in the first data row used to become pandas' index, shifting every column
+    (`steps` held fitness); a non-numeric cell or a NaN row was dropped. Each is now said, with
+    its file and line, and the run left out."""
+    cases = {
+        "extra field": lambda lines: [lines[0], lines[1] + ",9.5", *lines[2:]],
+        "non-numeric": lambda lines: [*lines[:2], ",".join([lines[2].split(",")[0], "abc",
+                                                             *lines[2].split(",")[2:]]),
+                                      *lines[3:]],
+        "nan row": lambda lines: [lines[0], lines[1], ",".join(["nan"] * 9), *lines[2:]],
+    }
+    expected = {"extra field": "line 2 has 10 fields, its header 9",
+                "non-numeric": "line 3: steps is 'abc', not a finite number",
+                "nan row": "line 3: generation is 'nan', not a finite number"}
+    for name, damage in cases.items():
+        run = write_run(tmp_path / name.replace(" ", "_"), n_generations=5)
+        path = run / "generations.csv"
+        path.write_text("\n".join(damage(path.read_text().splitlines())) + "\n")
+    data = load.load([tmp_path])
+    assert len(data.problems) == 3
+    for name, text in expected.items():
+        [problem] = [p for p in data.problems if name.replace(" ", "_") in p]
+        assert f"generations.csv: {text}" in problem, problem
+    sel = load.select(data)
+    assert sel.included.empty and len(sel.excluded) == 3
+    assert data.generations.empty  # nothing shifted into the curves
+
+
+def test_non_finite_final_json_is_left_out_with_a_warning_naming_the_run(tmp_path):
+    paths = write_sweep(tmp_path, robots=["walker"], seeds=range(4))
+    for path, value in ((paths[0], float("nan")), (paths[1], float("inf"))):
+        final = json.loads((path / "final.json").read_text())
+        (path / "final.json").write_text(json.dumps(final | {"mean": value}))
+    ctx = compute(load.load([tmp_path]), FAST)
+    problems = ctx.data.problems
+    assert any(f"{paths[0]}/final.json: mean is nan, not a finite number" in p for p in problems)
+    assert any(f"{paths[1]}/final.json: mean is inf, not a finite number" in p for p in problems)
+    assert set(ctx.selection.excluded["path"]) == {str(paths[0]), str(paths[1])}
+    assert np.isfinite(ctx.groups[["mean", "ci_low", "ci_high"]].to_numpy()).all()
+
+
+def test_config_provenance_and_directory_that_disagree_are_left_out(tmp_path):
+    write_sweep(tmp_path, robots=["walker", "cheetah"], conditions=["fixed"], seeds=range(2))
+    walker = tmp_path / "walker" / "fixed" / "seed_1"
+    shutil.rmtree(tmp_path / "cheetah" / "fixed" / "seed_1")
+    shutil.copytree(walker, tmp_path / "cheetah" / "fixed" / "seed_1")  # a walker run, misfiled
+    data = load.load([tmp_path])
+    [problem] = data.problems
+    assert "cheetah/fixed/seed_1: robot walker in .hydra/config.yaml and provenance.json, " \
+           "cheetah in its directory name" in problem
+    sel = load.select(data)
+    assert len(sel.included) == 3 and (sel.included["robot"] == "walker").sum() == 2
+
+
+def test_a_damaged_hydra_config_is_said_and_the_run_left_out(tmp_path):
+    run = write_run(tmp_path / "walker" / "fixed" / "seed_0", condition="fixed")
+    (run / ".hydra" / "config.yaml").write_text("robot: {name: walker\n")
+    data = load.load([tmp_path])
+    [problem] = data.problems
+    assert "config.yaml: unreadable YAML" in problem
+    assert load.select(data).included.empty
+
+
+def test_figure3_without_coevolving_runs_is_drawn(tmp_path):
+    write_sweep(tmp_path / "runs", robots=["walker"], conditions=["fixed"], seeds=range(3))
+    ctx = compute(load.load([tmp_path / "runs"]), FAST)
+    result = figmod.figure3(ctx, tmp_path / "out")
+    assert not result.missing and all(p.exists() for p in result.paths)
+
+
+def test_no_runs_exits_non_zero_with_the_message(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert main([str(tmp_path / "empty"), "--out", str(tmp_path / "out")]) == 1
+    assert f"no runs under {tmp_path / 'empty'}" in capsys.readouterr().err
+
+
+def test_a_missing_condition_shrinks_the_bonferroni_family_and_the_report_says_so(tmp_path):
+    write_sweep(tmp_path / "runs", robots=["walker"], conditions=["fixed", "coevolving"],
+                seeds=range(4))
+    _, _, report = analyse([tmp_path / "runs"], tmp_path / "out", FAST)
+    text = report.read_text()
+    assert ("walker, re-test of the best individual (final.json): the Bonferroni family shrank "
+            "from 3 to 1 (p × 1); not compared: coevolving vs pre_evolved, pre_evolved vs fixed "
+            "(no pre_evolved data)") in text
