@@ -253,15 +253,21 @@ def job_log(run_dir: Path) -> Iterator[None]:
 
 
 # ----------------------------------------------------------------------------------- readers
-def read_json(path: Path, way_out: str = FRESH_START) -> Any | None:
-    """A JSON file of the contract, or None when it does not exist."""
-    path = Path(path)
+def _read_text(path: Path, way_out: str) -> str | None:
+    """A file's text, or None when it does not exist."""
     try:
-        text = path.read_text()
+        return Path(path).read_text()
     except FileNotFoundError:
         return None
     except (OSError, UnicodeDecodeError) as err:
         raise RunDirError(path, f"unreadable ({err})", way_out) from None
+
+
+def read_json(path: Path, way_out: str = FRESH_START) -> Any | None:
+    """A JSON file of the contract, or None when it does not exist."""
+    text = _read_text(path, way_out)
+    if text is None:
+        return None
     try:
         return json.loads(text)
     except ValueError as err:
@@ -288,16 +294,17 @@ def read_provenance(run_dir: Path) -> dict[str, Any] | None:
 def read_config(run_dir: Path) -> dict[str, Any] | None:
     """.hydra/config.yaml as plain values, interpolations resolved where they can be (None when
     absent)."""
-    path = Path(run_dir) / CONFIG
-    if not path.exists():
-        return None
     import yaml
 
-    way_out = "restore it from the run's provenance.json (the same command resumes and rewrites it)"
+    path = Path(run_dir) / CONFIG
+    way_out = ("restore it (provenance.json holds the run's config; an unfinished run's own "
+               "command rewrites it when it resumes)")
+    text = _read_text(path, way_out)
+    if text is None:
+        return None
     try:
-        text = path.read_text()
         cfg = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+    except yaml.YAMLError as err:
         first = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise RunDirError(path, f"unreadable YAML ({first})", way_out) from None
     if not isinstance(cfg, dict):
@@ -466,12 +473,9 @@ def read_table(path: Path, required: Iterable[str] = ()) -> Table | None:
     many fields as the header. A malformed row is an error naming its line, never dropped or
     shifted; only a cut last line (no newline yet) is left out, as not yet written."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
+    text = _read_text(path, _TABLE_WAY_OUT)
+    if text is None:
         return None
-    except (OSError, UnicodeDecodeError) as err:
-        raise RunDirError(path, f"unreadable ({err})", _TABLE_WAY_OUT) from None
     lines = text.split("\n")
     cut = lines[-1] != ""
     lines = lines[:-1]  # the cut line, or the empty string after the last newline
@@ -564,7 +568,6 @@ def identity_disagreements(run_dir: Path, config: dict[str, Any] | None,
     """Where the robot, condition or seed of `.hydra/config.yaml`, provenance.json and the
     directory's name (`<robot>/<condition>/seed_<seed>`) disagree."""
     from coevolve.body import ROBOTS
-    from coevolve.evolution.genome import CONDITIONS
 
     path = Path(run_dir).absolute()
     said: dict[str, dict[str, Any]] = {"robot": {}, "condition": {}, "seed": {}}
@@ -578,10 +581,9 @@ def identity_disagreements(run_dir: Path, config: dict[str, Any] | None,
     seed = seed_from_path(path)
     if seed is not None:
         said["seed"]["its directory name"] = seed
-        if path.parent.name in CONDITIONS:
+        if path.parent.parent.name in ROBOTS:  # the sweep layout names all three
             said["condition"]["its directory name"] = path.parent.name
-            if path.parent.parent.name in ROBOTS:
-                said["robot"]["its directory name"] = path.parent.parent.name
+            said["robot"]["its directory name"] = path.parent.parent.name
     out = []
     for key, sources in said.items():
         by_value: dict[str, list[str]] = {}
