@@ -76,6 +76,9 @@ class WriteError(OSError):
         super().__init__(err.errno, f"could not write {path}: {err.strerror or err}")
         self.path = path
 
+    def __str__(self) -> str:  # without OSError's "[Errno 28]" prefix
+        return str(self.strerror)
+
 
 # ----------------------------------------------------------------------------------- writers
 _UMASK = os.umask(0)
