@@ -48,7 +48,8 @@ def saved_config_args(argv: list[str]) -> list[str]:
 
     Hydra searches the app's conf/ before a --config-dir, so conf/config.yaml would shadow the
     run's saved config.yaml and the defaults would run instead of the saved experiment. As the
-    primary config directory, the saved record is what composes (typed by the schema in `main`).
+    primary config directory, the saved record is what composes (typed by the schema in `main`),
+    with REPEAT_HYDRA.
     """
     if any(a in ("-cp", "--config-path") or a.startswith("--config-path=") for a in argv):
         return argv
@@ -63,8 +64,16 @@ def saved_config_args(argv: list[str]) -> list[str]:
         saved = Path(where).expanduser()
         if (saved / "config.yaml").is_file() and (saved / "hydra.yaml").is_file():
             out[span] = ["--config-path", str(saved.resolve())]
+            out += REPEAT_HYDRA
         break
     return out
+
+
+# The saved record is a task config: Hydra's own settings come from its defaults, which write
+# .hydra/ and open the log file before the run layer can refuse a directory. Leave both to it,
+# as conf/config.yaml does.
+REPEAT_HYDRA = ["hydra.output_subdir=null", "~hydra.job_logging.handlers.file",
+                "hydra.job_logging.root.handlers=[console]"]
 
 
 if __name__ == "__main__":

@@ -278,7 +278,8 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
             "at": provenance.now(), "git": provenance.git_state(), **provenance.machine(),
             "numerics": computes_with, "overrides": overrides}]
         prov |= {"status": "running", "error": None, "ended": None}
-        if hydra is not None or (run_dir / rundir.HYDRA_DIR).is_dir():
+        has_record = hydra is not None or (run_dir / rundir.HYDRA_DIR).is_dir()
+        if has_record and prov.get("config") is not None:
             rundir.write_hydra_record(run_dir, _record_of(prov, hydra))
         if not rundir.has_checkpoint(run_dir) and _steps_done(run_dir):
             log.warning("%s has rows but no checkpoint: computing it again from its first "
@@ -312,7 +313,8 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
                      "ended": provenance.now(), "steps_done": _steps_done(run_dir)}
             rundir.write_provenance(run_dir, prov)
         except (WriteError, RunDirError) as also:  # the disk is full: say the first error
-            log.warning("%s; it still says %r", also, "running")
+            log.warning("%s, so it still says the run is running (the same command resumes "
+                        "it)", also)
         raise
     prov |= {"status": "finished", "ended": provenance.now(), "steps_done": final["steps"]}
     rundir.write_provenance(run_dir, prov)

@@ -10,11 +10,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import cli_env
 from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
-from coevolve.__main__ import saved_config_args
+from coevolve.__main__ import REPEAT_HYDRA, saved_config_args
 from coevolve.config import (
     CONDITIONS,
     ROBOTS,
@@ -38,8 +39,7 @@ def composed(*overrides: str, hydra: bool = False):
 
 
 def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    return subprocess.run([sys.executable, "-m", "coevolve", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "coevolve", *args], cwd=cwd, env=cli_env(),
                           capture_output=True, text=True, timeout=60)
 
 
@@ -178,9 +178,10 @@ def test_saved_config_dir_becomes_the_primary_config_path(tmp_path):
     (saved / "hydra.yaml").write_text("hydra: {}\n")
     args = ["x", "--config-dir", str(saved), "--config-name", "config", "hydra.run.dir=n"]
     assert saved_config_args(args) == ["x", "--config-path", str(saved.resolve()),
-                                       "--config-name", "config", "hydra.run.dir=n"]
+                                       "--config-name", "config", "hydra.run.dir=n",
+                                       *REPEAT_HYDRA]
     assert saved_config_args(["x", f"--config-dir={saved}"]) == [
-        "x", "--config-path", str(saved.resolve())]
+        "x", "--config-path", str(saved.resolve()), *REPEAT_HYDRA]
     other = tmp_path / "experiments"  # an ordinary extra config dir is left alone
     other.mkdir()
     assert saved_config_args(["x", "-cd", str(other)]) == ["x", "-cd", str(other)]

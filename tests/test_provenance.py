@@ -4,13 +4,13 @@ per run and the config keys that differ, and warns on mixed code versions or dir
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from helpers import cli_env
 
 from coevolve import provenance
 
@@ -23,7 +23,7 @@ KEYS = ("status", "error", "robot", "condition", "seed", "budget_steps", "steps_
 def review(*paths: Path, json_out: bool = False) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "coevolve.provenance", *map(str, paths),
                            *(["--json"] if json_out else [])],
-                          capture_output=True, text=True, timeout=60)
+                          env=cli_env(), capture_output=True, text=True, timeout=60)
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +31,7 @@ def runs(tmp_path_factory) -> Path:
     """walker fixed and coevolving, seed 0, es.sigma 0.02 and 0.05: one sweep command (so one
     code version, whatever is committed meanwhile)."""
     root = tmp_path_factory.mktemp("prov")
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env = cli_env()
     proc = subprocess.run(
         [sys.executable, "-m", "coevolve", "-m", "robot=walker", "condition=fixed,coevolving",
          "seed=0", "es.sigma=0.02,0.05", "budget=smoke", "evaluation.workers=1", "es.pairs=3",

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import cli_env
 
 from coevolve.records import WALL_CLOCK_COLUMNS
 
@@ -33,7 +34,9 @@ OUTER_TIMEOUT = 180  # a hang must fail the test, not CI
 
 def coevolve(*args: str, cwd: Path, env: dict[str, str] | None = None,
              timeout: float = OUTER_TIMEOUT) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in (env or os.environ).items() if k != "HYDRA_FULL_ERROR"}
+    # this checkout's code, not the one the venv has installed
+    env = {**(env or os.environ), "PYTHONPATH": cli_env()["PYTHONPATH"]}
+    env.pop("HYDRA_FULL_ERROR", None)
     return subprocess.run([sys.executable, "-m", "coevolve", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
@@ -133,7 +136,7 @@ def test_killed_sweep_resumes_only_the_unfinished_run(smoke, tmp_path):
     the third (ending as if never killed) and runs the fourth."""
     sweep_dir = tmp_path / "multirun"
     grid = ("robot=walker", "condition=fixed,coevolving", "seed=0,1", "run.checkpoint_seconds=0")
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env = cli_env()
     victim = sweep_dir / "walker" / "coevolving" / "seed_0"  # the third job
     proc = subprocess.Popen([sys.executable, "-m", "coevolve", "-m", *grid, *FAST,
                              f"hydra.sweep.dir={sweep_dir}"], cwd=tmp_path, env=env,
@@ -232,6 +235,9 @@ def test_repeat_a_run_from_its_saved_config(smoke, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert prov(again)["config"] == prov(run)["config"]
     assert generations(again) == generations(run)
+    # the run layer, not Hydra's defaults, writes .hydra/ and the log, as for any run
+    assert (again / ".hydra" / "hydra.yaml").is_file() and (again / "coevolve.log").is_file()
+    assert [p.name for p in again.glob("*.log")] == ["coevolve.log"]
     assert ((again / "final.json").read_text() == (run / "final.json").read_text())
 
 
@@ -296,6 +302,7 @@ def test_scancelled_slurm_job_fails_the_sweep_instead_of_hanging(slurm, tmp_path
     within the outer timeout, names the cancelled run, and keeps job 0's results."""
     sweep_dir = tmp_path / "multirun"
     env = {k: v for k, v in slurm.env().items() if k != "HYDRA_FULL_ERROR"}
+    env["PYTHONPATH"] = cli_env()["PYTHONPATH"]
     log = tmp_path / "sweep.log"
     cmd = [sys.executable, "-m", "coevolve", "-m", *SLURM, "robot=walker", "condition=fixed",
            "seed=0", "budget=smoke,paper", "evaluation.workers=1", "es.pairs=5",
