@@ -190,7 +190,7 @@ def test_a_job_that_cannot_write_its_directory_fails_alone(launcher, tmp_path):
     with immutable(blocked):
         done = subprocess.run(
             [sys.executable, "-m", "coevolve", "-m", *choose, "robot=walker", "condition=fixed",
-             "seed=0,1,2", "budget.steps=1000", *SMALL, "evaluation.workers=1",
+             "seed=0,1,2", "budget.steps=500", *SMALL, "evaluation.workers=1",
              f"hydra.sweep.dir={sweep_dir}"],
             cwd=tmp_path, env=cli_env(), capture_output=True, text=True, timeout=300)
     assert done.returncode == 1, output(done)[-3000:]
@@ -251,16 +251,16 @@ def fill(disk: Path) -> Path:
     return filler
 
 
-@pytest.fixture(scope="module")
-def disk_reference(tmp_path_factory) -> Path:
-    """The disk-full runs' configuration, uninterrupted, in this process."""
-    run_dir = tmp_path_factory.mktemp("disk_reference") / "run"
-    run_inprocess(run_dir, DISK_RUN)
-    return run_dir
-
-
 # long enough for generations.csv to cross a page (about 18 rows of 230 bytes)
-DISK_RUN = [o for o in RUN if not o.startswith("budget.steps=")] + ["budget.steps=9000"]
+LONG_RUN = [o for o in RUN if not o.startswith("budget.steps=")] + ["budget.steps=9000"]
+
+
+@pytest.fixture(scope="module")
+def long_reference(tmp_path_factory) -> Path:
+    """LONG_RUN, uninterrupted."""
+    run_dir = tmp_path_factory.mktemp("long_reference") / "run"
+    run_inprocess(run_dir, LONG_RUN)
+    return run_dir
 
 
 def fills_before(monkeypatch, owner, name: str, disk: Path, when) -> dict[str, bytes]:
@@ -311,7 +311,9 @@ def _third(*args) -> bool:
 @pytest.mark.slow
 @pytest.mark.parametrize("site", ["checkpoint", "csv row", "provenance.json"])
 def test_disk_full_is_one_error_and_the_same_command_resumes_identically(
-        site, small_disk, disk_reference, monkeypatch):
+        site, small_disk, request, monkeypatch):
+    command = LONG_RUN if site == "csv row" else RUN
+    uninterrupted = request.getfixturevalue("long_reference" if site == "csv row" else "reference")
     run_dir = small_disk / "run"
     _third.calls = 0  # type: ignore[attr-defined]
     with monkeypatch.context() as patch:
@@ -323,7 +325,7 @@ def test_disk_full_is_one_error_and_the_same_command_resumes_identically(
                 "provenance.json": lambda: fills_after(patch, Evolution, "run", small_disk),
                 }[site]()
         with pytest.raises(RunError) as err:
-            run_inprocess(run_dir, DISK_RUN)
+            run_inprocess(run_dir, command)
     message = str(err.value)
     assert "\n" not in message and os.strerror(errno.ENOSPC) in message
     assert {"checkpoint": CHECKPOINT, "csv row": GENERATIONS,
@@ -331,7 +333,7 @@ def test_disk_full_is_one_error_and_the_same_command_resumes_identically(
     assert "run the same command again" in message
     assert (run_dir / CHECKPOINT).read_bytes() == seen["checkpoint"]  # the last good one
     (small_disk / "filler").unlink()
-    run_inprocess(run_dir, DISK_RUN)
+    run_inprocess(run_dir, command)
     assert load_json(run_dir / PROVENANCE)["status"] == "finished"
-    assert_same_results(run_dir, disk_reference)
-    assert len(generations(run_dir)) == len(generations(disk_reference))
+    assert_same_results(run_dir, uninterrupted)
+    assert len(generations(run_dir)) == len(generations(uninterrupted))
