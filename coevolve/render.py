@@ -87,9 +87,19 @@ class Run:
                              s.body_options)
 
 
+@contextlib.contextmanager
+def _reading() -> Iterator[None]:
+    """A run-directory file that breaks the contract is a RenderError (its one-line message)."""
+    try:
+        yield
+    except rundir.RunDirError as err:
+        raise RenderError(str(err)) from None
+
+
 def run_config(run_dir: Path) -> dict[str, Any]:
     """The run's resolved config: provenance.json's copy, else .hydra/config.yaml."""
-    cfg = rundir.run_config(run_dir)
+    with _reading():
+        cfg = rundir.run_config(run_dir)
     if cfg is None:
         raise RenderError(f"{run_dir}: no config (neither {rundir.PROVENANCE} nor "
                           f"{rundir.CONFIG}); is it a coevolve run directory?")
@@ -101,7 +111,8 @@ def run_settings(run_dir: Path) -> EvolutionSettings:
     from coevolve.runner import settings_from
 
     settings = settings_from(run_config(run_dir))
-    squash = (rundir.read_best_body(run_dir) or {}).get("squash")
+    with _reading():
+        squash = (rundir.read_best_body(run_dir) or {}).get("squash")
     if squash and squash != settings.squash:  # pre_evolved: the source run's squash
         settings = dataclasses.replace(settings, squash=squash)
     return settings
@@ -112,11 +123,11 @@ def load_run(run_dir: str | Path) -> Run:
     if not run_dir.is_dir():
         raise RenderError(f"{run_dir}: no such run directory")
     settings = run_settings(run_dir)
-    best = rundir.read_best(run_dir)
+    with _reading():
+        best, final = rundir.read_best(run_dir), rundir.read_final(run_dir)
     if best is None:
         raise RenderError(f"{run_dir}: no {rundir.BEST} yet (the run has not finished a "
                           "generation)")
-    final = rundir.read_final(run_dir)
     returns = tuple(final["returns"]) if final is not None else None
     return Run(run_dir, settings, Individual.from_arrays(best), returns)
 
@@ -524,7 +535,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.default:
             return _default(args)
         return _render(args)
-    except (RenderError, rundir.RunDirError) as err:
+    except RenderError as err:
         print(f"render: {err}", file=sys.stderr)
         return 2
 

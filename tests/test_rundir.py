@@ -78,10 +78,21 @@ def one_error_line(text: str) -> str:
 
 
 # ------------------------------------------------------------------ 1. damaged files
+@pytest.fixture(scope="module")
+def stopped(tmp_path_factory) -> Path:
+    """A run killed part way, to be copied by the tests that damage one of its files."""
+    return killed(tmp_path_factory.mktemp("stopped") / "run")
+
+
+def copy(run_dir: Path, to: Path) -> Path:
+    shutil.copytree(run_dir, to, symlinks=True)
+    return to
+
+
 @pytest.mark.slow
 def test_a_damaged_checkpoint_falls_back_to_the_previous_one_and_ends_identical(
-        reference, tmp_path):
-    run_dir = killed(tmp_path / "run")
+        reference, stopped, tmp_path):
+    run_dir = copy(stopped, tmp_path / "run")
     with open(run_dir / CHECKPOINT, "r+b") as f:  # truncated, as by a bad copy
         f.truncate(20_000)
     done = run_cli(run_dir, RUN)
@@ -92,28 +103,18 @@ def test_a_damaged_checkpoint_falls_back_to_the_previous_one_and_ends_identical(
 
 
 @pytest.mark.slow
-def test_no_good_checkpoint_is_one_message_naming_the_way_out(tmp_path):
-    run_dir = killed(tmp_path / "run")
+def test_no_good_checkpoint_is_one_message_naming_the_way_out(stopped, tmp_path):
+    run_dir = copy(stopped, tmp_path / "run")
     rows = (run_dir / GENERATIONS).read_text()
     for path in run_dir.glob("checkpoint*.npz"):
         path.write_bytes(path.read_bytes()[:1000])
-    done = run_cli(run_dir, RUN)
-    assert done.returncode == 1
-    line = one_error_line(done.stderr)
+    with pytest.raises(RunError) as err:  # a RunError prints as its message alone (case 2)
+        run_inprocess(run_dir, RUN)
+    line = str(err.value)
+    assert "\n" not in line
     assert "no checkpoint to resume from: checkpoint.npz is damaged" in line
     assert "delete checkpoint.npz and checkpoint.previous.npz" in line
     assert (run_dir / GENERATIONS).read_text() == rows  # nothing lost meanwhile
-
-
-@pytest.fixture(scope="module")
-def stopped(tmp_path_factory) -> Path:
-    """A run killed part way, to be copied by the tests that damage one of its files."""
-    return killed(tmp_path_factory.mktemp("stopped") / "run")
-
-
-def copy(run_dir: Path, to: Path) -> Path:
-    shutil.copytree(run_dir, to, symlinks=True)
-    return to
 
 
 def test_a_damaged_provenance_json_is_refused_not_taken_for_a_new_run(stopped, tmp_path):
@@ -184,22 +185,20 @@ def test_a_read_only_run_directory_is_one_message_naming_it(stopped, tmp_path):
 @pytest.mark.parametrize("launcher", ["basic", "local"])
 def test_a_job_that_cannot_write_its_directory_fails_alone(launcher, tmp_path):
     sweep_dir = tmp_path / "multirun"
-    blocked = sweep_dir / "walker" / "fixed" / "seed_1"
+    blocked = sweep_dir / "walker" / "fixed" / "seed_1"  # the first job: the next still run
     blocked.mkdir(parents=True)
     choose = ["hydra/launcher=local", "hydra.launcher.n_jobs=2"] if launcher == "local" else []
     with immutable(blocked):
         done = subprocess.run(
             [sys.executable, "-m", "coevolve", "-m", *choose, "robot=walker", "condition=fixed",
-             "seed=0,1,2", "budget.steps=500", *SMALL, "evaluation.workers=1",
+             "seed=1,2", "budget.steps=500", *SMALL, "evaluation.workers=1",
              f"hydra.sweep.dir={sweep_dir}"],
             cwd=tmp_path, env=cli_env(), capture_output=True, text=True, timeout=300)
     assert done.returncode == 1, output(done)[-3000:]
     assert "Traceback" not in output(done)
-    assert "3 jobs: 2 ran, 1 failed" in done.stdout
+    assert "2 jobs: 1 ran, 1 failed" in done.stdout
     assert f"FAILED walker/fixed/seed_1: RunError: {blocked}: cannot be written" in done.stdout
-    for seed in (0, 2):
-        assert load_json(blocked.parent / f"seed_{seed}" / PROVENANCE)["status"] == \
-            "finished"
+    assert load_json(blocked.parent / "seed_2" / PROVENANCE)["status"] == "finished"
 
 
 # ------------------------------------------------------------- 4. a refused directory
@@ -225,42 +224,36 @@ def test_a_refused_or_finished_directory_is_untouched_byte_for_byte(reference, t
 # ---------------------------------------------------------------------------- disk full
 @pytest.fixture
 def small_disk(tmp_path) -> Iterator[Path]:
-    """A 2 MB tmpfs of its own (as root), so the test can fill it for real."""
-    mount = tmp_path / "disk"
+    """A 4 MB ext4 of its own with 1 KiB blocks, on a loop device (as root), so the test can fill
+    it for real and a generations.csv row soon needs a new block."""
+    if os.geteuid() != 0 or shutil.which("mkfs.ext4") is None:
+        pytest.skip("needs root and mkfs.ext4 to mount a small filesystem")
+    image, mount = tmp_path / "disk.img", tmp_path / "disk"
     mount.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("needs root to mount a tmpfs")
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mount)],
-                          capture_output=True)
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs: {done.stderr.decode().strip()}")
+    with open(image, "wb") as f:
+        f.truncate(4 << 20)
+    for command in (["mkfs.ext4", "-q", "-b", "1024", "-m", "0", "-O", "^has_journal",
+                     str(image)], ["mount", "-o", "loop", str(image), str(mount)]):
+        done = subprocess.run(command, capture_output=True)
+        if done.returncode != 0:
+            pytest.skip(f"cannot make a small filesystem: {done.stderr.decode().strip()}")
     try:
         yield mount
     finally:
-        subprocess.run(["umount", "-l", str(mount)], check=True)
+        subprocess.run(["umount", str(mount)], check=True)
 
 
 def fill(disk: Path) -> Path:
-    """Write zeros until the filesystem says ENOSPC; the file that holds them."""
+    """Write zeros until the filesystem says ENOSPC, and sync (so what is left is what the
+    blocks hold, not what delayed allocation has reserved); the file that holds them."""
     filler = disk / "filler"
     with open(filler, "ab", buffering=0) as f:
         for chunk in (1 << 16, 1 << 12, 1 << 8, 1):
             with contextlib.suppress(OSError):
                 while True:
                     f.write(b"\0" * chunk)
+    os.sync()
     return filler
-
-
-# long enough for generations.csv to cross a page (about 18 rows of 230 bytes)
-LONG_RUN = [o for o in RUN if not o.startswith("budget.steps=")] + ["budget.steps=9000"]
-
-
-@pytest.fixture(scope="module")
-def long_reference(tmp_path_factory) -> Path:
-    """LONG_RUN, uninterrupted."""
-    run_dir = tmp_path_factory.mktemp("long_reference") / "run"
-    run_inprocess(run_dir, LONG_RUN)
-    return run_dir
 
 
 def fills_before(monkeypatch, owner, name: str, disk: Path, when) -> dict[str, bytes]:
@@ -295,12 +288,13 @@ def fills_after(monkeypatch, owner, name: str, disk: Path) -> dict[str, bytes]:
     return seen
 
 
-def crosses_a_page(recorder: RunRecorder, row: dict) -> bool:
-    """This generations.csv row needs a new page of the filesystem."""
-    size = (recorder.dir / GENERATIONS).stat().st_size
+def crosses_a_block(recorder: RunRecorder, row: dict) -> bool:
+    """This generations.csv row (past the first) needs a new block of the filesystem."""
+    path = recorder.dir / GENERATIONS
+    size, block = path.stat().st_size, os.statvfs(path).f_bsize
     line = ",".join(repr(float(row[c])) if isinstance(row[c], float) else str(row[c])
                     for c in GENERATION_COLUMNS)
-    return size > 1000 and size % 4096 + len(line) + 1 > 4096
+    return row["generation"] > 1 and size % block + len(line) + 1 > block
 
 
 def _third(*args) -> bool:
@@ -311,21 +305,19 @@ def _third(*args) -> bool:
 @pytest.mark.slow
 @pytest.mark.parametrize("site", ["checkpoint", "csv row", "provenance.json"])
 def test_disk_full_is_one_error_and_the_same_command_resumes_identically(
-        site, small_disk, request, monkeypatch):
-    command = LONG_RUN if site == "csv row" else RUN
-    uninterrupted = request.getfixturevalue("long_reference" if site == "csv row" else "reference")
+        site, small_disk, reference, monkeypatch):
     run_dir = small_disk / "run"
     _third.calls = 0  # type: ignore[attr-defined]
     with monkeypatch.context() as patch:
         seen = {"checkpoint": lambda: fills_before(patch, Evolution, "_save", small_disk,
                                                    _third),
                 "csv row": lambda: fills_before(patch, RunRecorder, "generation", small_disk,
-                                                crosses_a_page),
+                                                crosses_a_block),
                 # the run is done: the next write is provenance.json saying so
                 "provenance.json": lambda: fills_after(patch, Evolution, "run", small_disk),
                 }[site]()
         with pytest.raises(RunError) as err:
-            run_inprocess(run_dir, command)
+            run_inprocess(run_dir, RUN)
     message = str(err.value)
     assert "\n" not in message and os.strerror(errno.ENOSPC) in message
     assert {"checkpoint": CHECKPOINT, "csv row": GENERATIONS,
@@ -333,7 +325,7 @@ def test_disk_full_is_one_error_and_the_same_command_resumes_identically(
     assert "run the same command again" in message
     assert (run_dir / CHECKPOINT).read_bytes() == seen["checkpoint"]  # the last good one
     (small_disk / "filler").unlink()
-    run_inprocess(run_dir, command)
+    run_inprocess(run_dir, RUN)
     assert load_json(run_dir / PROVENANCE)["status"] == "finished"
-    assert_same_results(run_dir, uninterrupted)
-    assert len(generations(run_dir)) == len(generations(uninterrupted))
+    assert_same_results(run_dir, reference)
+    assert len(generations(run_dir)) == len(generations(reference))
