@@ -86,7 +86,7 @@ os.umask(_UMASK)
 
 
 @contextlib.contextmanager
-def _writing(path: Path) -> Iterator[None]:
+def writing(path: Path) -> Iterator[None]:
     """Turn an OSError while writing `path` into a WriteError naming it (not its temp file)."""
     try:
         yield
@@ -116,7 +116,7 @@ def atomic_write(path: Path, data: bytes | str) -> None:
     """Write to a temporary file beside `path`, fsync, then rename over it: a reader (or a
     resumed run) never sees half a file, whenever a run dies or the disk fills."""
     path = Path(path)
-    with _writing(path):
+    with writing(path):
         tmp = _temp_copy(path, data.encode() if isinstance(data, str) else data)
         try:
             os.replace(tmp, path)
@@ -143,7 +143,7 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 def append_row(path: Path, line: str) -> None:
     """One CSV row, flushed at once (a killed run leaves at most its last line cut)."""
-    with _writing(path), open(path, "a") as f:
+    with writing(path), open(path, "a") as f:
         f.write(line + "\n")
         f.flush()
 
@@ -167,7 +167,7 @@ def write_hydra_record(run_dir: Path, record: HydraRecord) -> None:
     run's (Hydra's own writing is off: hydra.output_subdir=null), so a directory that is refused
     or already finished is left exactly as it was."""
     hydra_dir = Path(run_dir) / HYDRA_DIR
-    with _writing(hydra_dir):
+    with writing(hydra_dir):
         hydra_dir.mkdir(exist_ok=True)
     atomic_write(Path(run_dir) / CONFIG, record.config)
     atomic_write(Path(run_dir) / OVERRIDES, record.overrides)
@@ -181,7 +181,7 @@ def write_checkpoint(run_dir: Path, arrays: dict[str, np.ndarray]) -> None:
     Between the two renames only the previous one exists, and a resume falls back to it."""
     run_dir = Path(run_dir)
     path, previous = run_dir / CHECKPOINT, run_dir / PREVIOUS_CHECKPOINT
-    with _writing(path):
+    with writing(path):
         tmp = _temp_copy(path, _npz_bytes(arrays))
         try:
             if path.exists():
@@ -627,7 +627,7 @@ def find_runs(dirs: Iterable[str | Path]) -> list[Path]:
 def write_job(sweep_dir: Path, record: dict[str, Any]) -> None:
     """What one job of a sweep command did, in <sweep dir>/.jobs/<job number>.json."""
     jobs = Path(sweep_dir) / JOBS
-    with _writing(jobs):
+    with writing(jobs):
         jobs.mkdir(parents=True, exist_ok=True)
     write_json(jobs / f"{record['job']}.json", record)
 

@@ -168,17 +168,20 @@ def _exclusive(run_dir: Path) -> Iterator[None]:
     """Hold the run directory's lock, so two processes (a sweep re-run while the first one's
     Slurm jobs still run) never write one run. The kernel drops it when the process dies."""
     path = run_dir / rundir.LOCK
-    with open(path, "a+") as f:
+    with rundir.writing(path):
+        f = open(path, "a+")  # noqa: SIM115 - closed by the with below, around the run
+    with f:
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             f.seek(0)
             holder = f.read().strip() or "another process"
             raise RunError(f"{run_dir} is being run by {holder}; not starting it twice") from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"pid {os.getpid()} on {socket.gethostname()} since {provenance.now()}\n")
-        f.flush()
+        with rundir.writing(path):  # a full disk: one line, not a traceback
+            f.seek(0)
+            f.truncate()
+            f.write(f"pid {os.getpid()} on {socket.gethostname()} since {provenance.now()}\n")
+            f.flush()
         try:
             yield
         finally:
@@ -232,7 +235,8 @@ def _decide(resolved: dict[str, Any], run_dir: Path, overrides: list[str],
     blocked = rundir.unwritable(run_dir)
     if blocked is not None:
         raise RunError(rundir.unwritable_message(run_dir, blocked))
-    run_dir.mkdir(parents=True, exist_ok=True)
+    with rundir.writing(run_dir):
+        run_dir.mkdir(parents=True, exist_ok=True)
     with _exclusive(run_dir):
         if prov is None and hydra is not None:
             rundir.write_hydra_record(run_dir, hydra)
@@ -309,10 +313,14 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
         if not isinstance(err, Exception):  # Ctrl-C, or submitit requeuing a timed-out job
             error = f"interrupted ({error}); the same command resumes it"
         try:
-            prov |= {"status": "failed", "error": error,
-                     "ended": provenance.now(), "steps_done": _steps_done(run_dir)}
+            steps = _steps_done(run_dir)
+        except RunDirError:  # the damaged rows are the error itself
+            steps = prov.get("steps_done")
+        prov |= {"status": "failed", "error": error, "ended": provenance.now(),
+                 "steps_done": steps}
+        try:
             rundir.write_provenance(run_dir, prov)
-        except (WriteError, RunDirError) as also:  # the disk is full: say the first error
+        except WriteError as also:  # the disk is full: the first error is the one to say
             log.warning("%s, so it still says the run is running (the same command resumes "
                         "it)", also)
         raise
