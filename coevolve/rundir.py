@@ -178,19 +178,38 @@ def write_hydra_record(run_dir: Path, record: HydraRecord) -> None:
 def write_checkpoint(run_dir: Path, arrays: dict[str, np.ndarray]) -> None:
     """The new checkpoint, keeping the one before as PREVIOUS_CHECKPOINT: a checkpoint damaged
     after it was written (a truncated copy, a bad disk) costs a few generations, not the run.
-    Between the two renames only the previous one exists, and a resume falls back to it."""
+    CHECKPOINT itself is always there once written: the one before becomes PREVIOUS_CHECKPOINT
+    through a hard link (a copy where links are not supported), then the new one is renamed
+    over it."""
     run_dir = Path(run_dir)
     path, previous = run_dir / CHECKPOINT, run_dir / PREVIOUS_CHECKPOINT
     with writing(path):
         tmp = _temp_copy(path, _npz_bytes(arrays))
         try:
             if path.exists():
-                os.replace(path, previous)
+                _keep_as(path, previous)
             os.replace(tmp, path)
         except BaseException:
             with contextlib.suppress(OSError):
                 os.remove(tmp)
             raise
+
+
+def _keep_as(path: Path, keep: Path) -> None:
+    """`keep` becomes what `path` holds now (atomically), `path` untouched."""
+    link = keep.with_name(f".{keep.name}-{os.getpid()}")
+    with contextlib.suppress(FileNotFoundError):
+        os.remove(link)
+    try:
+        os.link(path, link)
+    except OSError:  # a filesystem without hard links
+        link = Path(_temp_copy(keep, path.read_bytes()))
+    try:
+        os.replace(link, keep)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(link)
+        raise
 
 
 def unwritable(path: Path) -> Path | None:

@@ -244,16 +244,20 @@ def small_disk(tmp_path) -> Iterator[Path]:
 
 
 def fill(disk: Path) -> Path:
-    """Write zeros until the filesystem says ENOSPC, and sync (so what is left is what the
-    blocks hold, not what delayed allocation has reserved); the file that holds them."""
+    """Write zeros until the filesystem says ENOSPC, sync, and again until nothing more fits
+    after a sync (delayed allocation frees what it had reserved once it writes the blocks); the
+    file that holds them."""
     filler = disk / "filler"
     with open(filler, "ab", buffering=0) as f:
-        for chunk in (1 << 16, 1 << 12, 1 << 8, 1):
-            with contextlib.suppress(OSError):
-                while True:
-                    f.write(b"\0" * chunk)
-    os.sync()
-    return filler
+        while True:
+            written = 0
+            for chunk in (1 << 16, 1 << 12, 1 << 8, 1):
+                with contextlib.suppress(OSError):
+                    while True:
+                        written += f.write(b"\0" * chunk)
+            os.sync()
+            if not written:
+                return filler
 
 
 def fills_before(monkeypatch, owner, name: str, disk: Path, when) -> dict[str, bytes]:
