@@ -99,17 +99,24 @@ def writing(path: Path) -> Iterator[None]:
 def _temp_copy(path: Path, raw: bytes) -> str:
     """`raw` in a new, fsynced temporary file beside `path`; returns its name."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-")
-    try:
+    with _removed_on_failure(tmp):
         os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp's 0600 would hide results from colleagues
         with os.fdopen(fd, "wb") as f:
             f.write(raw)
             f.flush()
             os.fsync(f.fileno())
+    return tmp
+
+
+@contextlib.contextmanager
+def _removed_on_failure(tmp: str | Path) -> Iterator[None]:
+    """A temporary file that must not outlive a failed write (a full disk, a kill)."""
+    try:
+        yield
     except BaseException:
         with contextlib.suppress(OSError):
             os.remove(tmp)
         raise
-    return tmp
 
 
 def atomic_write(path: Path, data: bytes | str) -> None:
@@ -118,12 +125,8 @@ def atomic_write(path: Path, data: bytes | str) -> None:
     path = Path(path)
     with writing(path):
         tmp = _temp_copy(path, data.encode() if isinstance(data, str) else data)
-        try:
+        with _removed_on_failure(tmp):
             os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.remove(tmp)
-            raise
 
 
 def write_json(path: Path, obj: Any) -> None:
@@ -185,14 +188,10 @@ def write_checkpoint(run_dir: Path, arrays: dict[str, np.ndarray]) -> None:
     path, previous = run_dir / CHECKPOINT, run_dir / PREVIOUS_CHECKPOINT
     with writing(path):
         tmp = _temp_copy(path, _npz_bytes(arrays))
-        try:
+        with _removed_on_failure(tmp):
             if path.exists():
                 _keep_as(path, previous)
             os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.remove(tmp)
-            raise
 
 
 def _keep_as(path: Path, keep: Path) -> None:
@@ -204,12 +203,8 @@ def _keep_as(path: Path, keep: Path) -> None:
         os.link(path, link)
     except OSError:  # a filesystem without hard links
         link = Path(_temp_copy(keep, path.read_bytes()))
-    try:
+    with _removed_on_failure(link):
         os.replace(link, keep)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.remove(link)
-        raise
 
 
 def unwritable(path: Path) -> Path | None:
