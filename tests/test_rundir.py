@@ -225,7 +225,8 @@ def test_a_refused_or_finished_directory_is_untouched_byte_for_byte(reference, t
 @pytest.fixture
 def small_disk(tmp_path) -> Iterator[Path]:
     """A 4 MB ext4 of its own with 1 KiB blocks, on a loop device (as root), so the test can fill
-    it for real and a generations.csv row soon needs a new block."""
+    it for real and a generations.csv row soon needs a new block. No delayed allocation and no
+    group preallocation: a full disk then has no block set aside for a growing file."""
     if os.geteuid() != 0 or shutil.which("mkfs.ext4") is None:
         pytest.skip("needs root and mkfs.ext4 to mount a small filesystem")
     image, mount = tmp_path / "disk.img", tmp_path / "disk"
@@ -233,11 +234,15 @@ def small_disk(tmp_path) -> Iterator[Path]:
     with open(image, "wb") as f:
         f.truncate(4 << 20)
     for command in (["mkfs.ext4", "-q", "-b", "1024", "-m", "0", "-O", "^has_journal",
-                     str(image)], ["mount", "-o", "loop", str(image), str(mount)]):
+                     str(image)], ["mount", "-o", "loop,nodelalloc", str(image), str(mount)]):
         done = subprocess.run(command, capture_output=True)
         if done.returncode != 0:
             pytest.skip(f"cannot make a small filesystem: {done.stderr.decode().strip()}")
     try:
+        device = next(line.split()[0] for line in Path("/proc/mounts").read_text().splitlines()
+                      if line.split()[1] == str(mount))
+        with contextlib.suppress(OSError):  # every file its own allocation stream
+            Path(f"/sys/fs/ext4/{Path(device).name}/mb_stream_req").write_text("0")
         yield mount
     finally:
         subprocess.run(["umount", str(mount)], check=True)
