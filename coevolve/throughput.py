@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from coevolve.files import write_json
 from coevolve.provenance import now
+from coevolve.rundir import write_json
 
 SHORT, LONG = 100, 1000  # episode lengths of the calibration: early evolution, the steady state
 BODIES = 3  # random brains (and start states) timed at both lengths

@@ -18,7 +18,6 @@ that fails (a server down, a full disk) logs one warning and stops tracking; the
 from __future__ import annotations
 
 import contextlib
-import csv
 import fcntl
 import functools
 import json
@@ -29,12 +28,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from coevolve import provenance
+from coevolve import provenance, rundir
 from coevolve.evolution.engine import Individual, Recorder
-from coevolve.files import write_json
 
 log = logging.getLogger("coevolve")
-TRACKING_FILE = "mlflow.json"  # in the run directory: which MLflow run it is
+TRACKING_FILE = rundir.TRACKING  # in the run directory: which MLflow run it is
 HISTORY_METRIC = "generation"  # logged with every generation: its history says what was sent
 VARIATION_KEYS = ("control_variation", "body_variation")
 PENDING = 100  # queued batches waited for at once (long done by then, in a real run)
@@ -64,12 +62,9 @@ def flat_params(cfg: dict[str, Any], prefix: str = "") -> dict[str, str]:
     return out
 
 
-def _rows(path: Path) -> list[dict[str, str]]:
-    """The complete rows of a run's CSV (what the recorder kept on resume)."""
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return [r for r in csv.DictReader(f) if None not in r.values()]
+def _rows(table) -> list[dict[str, Any]]:
+    """The rows of a run's table as read by the run-directory owner (none when absent)."""
+    return [] if table is None else table.to_dict("records")
 
 
 def _numbers(row: dict[str, Any]) -> dict[str, float]:
@@ -148,8 +143,8 @@ class MlflowRecorder:
                       "mlflow.source.git.commit": provenance.git_state().get("commit") or "",
                       "coevolve.host": provenance.machine()["host"]})
             self.run_id = run.info.run_id
-            write_json(self.dir / TRACKING_FILE, {"tracking_uri": uri, "run_id": self.run_id,
-                                                  "experiment_id": experiment})
+            rundir.write_json(self.dir / TRACKING_FILE, {
+                "tracking_uri": uri, "run_id": self.run_id, "experiment_id": experiment})
             params = flat_params(self.cfg)
             items = sorted(params.items())
             for i in range(0, len(items), 100):  # MLflow takes 100 parameters a call
@@ -160,10 +155,9 @@ class MlflowRecorder:
 
     def _previous(self, uri: str) -> str | None:
         """The MLflow run this directory's earlier attempts logged to, if it is in this store."""
-        path = self.dir / TRACKING_FILE
-        if not path.exists():
+        saved = rundir.read_json(self.dir / TRACKING_FILE)
+        if not isinstance(saved, dict):
             return None
-        saved = json.loads(path.read_text())
         if saved.get("tracking_uri") != uri:
             log.info("mlflow: this run was tracked in %s; now %s: a new MLflow run there",
                      saved.get("tracking_uri"), uri)
@@ -239,9 +233,9 @@ class MlflowRecorder:
         self.logged_to = max((m.step for m in history), default=-1)
         varied = self.client.get_metric_history(self.run_id, VARIATION_KEYS[0])
         self.varied_to = max((m.step for m in varied), default=-1)
-        for row in _rows(self.dir / "generations.csv"):
+        for row in _rows(rundir.read_generations(self.dir)):
             self._generation(_numbers(row))
-        for row in _rows(self.dir / "variation.csv"):
+        for row in _rows(rundir.read_variation(self.dir)):
             self._variation(_numbers(row))
 
     def generation(self, row: dict[str, float | int | str]) -> None:
