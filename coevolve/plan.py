@@ -51,6 +51,7 @@ class Job:
     episodes_per_generation: int  # 2·es.pairs candidates, the centroid, the post-evaluations
     final_episodes: int  # the re-test at the end
     workers: int  # cores the run evaluates on (evaluation.workers)
+    condition: str = "fixed"
 
     @property
     def generations(self) -> int:
@@ -123,6 +124,7 @@ def sweep_jobs(overrides: Sequence[str], workers: int | None) -> Sweep:
                 given = any(o.startswith("evaluation.workers=") for o in job)
                 composed[rest] = Job(
                     robot=c["robot"]["name"], budget=c["budget"]["steps"],
+                    condition=c["condition"]["name"],
                     episode_steps=c["world"]["max_steps"],
                     episodes_per_generation=(2 * c["es"]["pairs"] + 1
                                              + c["evaluation"]["post_eval_episodes"]),

@@ -46,6 +46,8 @@ LOG = "coevolve.log"
 LOCK = ".lock"
 TRACKING = "mlflow.json"  # with logger=mlflow: the MLflow run this run continues
 JOBS = ".jobs"  # in a sweep directory: one record per job of the latest sweep command
+SWEEP_RECORD = "multirun.yaml"  # in a sweep directory: Hydra's record of the latest command
+DEFAULT_SUBDIR = "${robot.name}/${condition.name}/seed_${seed}"
 
 GENERATION_COLUMNS = (
     "generation", "steps", "fitness_best", "fitness_mean", "fitness_centroid", "post_eval",
@@ -651,6 +653,29 @@ def clear_jobs(sweep_dir: Path) -> None:
     """Forget a previous sweep command's job records."""
     for old in (Path(sweep_dir) / JOBS).glob("*.json"):
         old.unlink(missing_ok=True)
+
+
+def read_sweep_task(sweep_dir: Path) -> tuple[list[str], str] | None:
+    """(the task overrides, the job subdirectory pattern) of the latest sweep command over
+    `sweep_dir`, from Hydra's multirun.yaml (None when it is not a sweep directory)."""
+    import yaml
+
+    path = Path(sweep_dir) / SWEEP_RECORD
+    way_out = "it is rewritten by the next sweep command"
+    text = _read_text(path, way_out)
+    if text is None:
+        return None
+    try:
+        record = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)) or {}
+    except yaml.YAMLError as err:
+        raise RunDirError(path, f"unreadable YAML ({str(err).splitlines()[0]})",
+                          way_out) from None
+    hydra = record.get("hydra") or {} if isinstance(record, dict) else {}
+    task = (hydra.get("overrides") or {}).get("task")
+    if not isinstance(task, list):
+        return None
+    return [str(t) for t in task], str((hydra.get("sweep") or {}).get("subdir")
+                                       or DEFAULT_SUBDIR)
 
 
 def read_jobs(sweep_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:

@@ -1,0 +1,322 @@
+"""The state of a campaign while it runs, from its run directories alone.
+
+    python -m coevolve.status <sweep or run dir> [...] [--watch [SECONDS]]
+
+One row per run: robot, condition, seed, state, steps done of the budget, best post-evaluation
+so far, recent steps per second and ETA; then totals per robot and condition and a projected end
+of the whole campaign at the current rate. It reads only what runs write (so it works from a
+cluster's login node on the shared file system while jobs run) and writes nothing.
+
+A run is **running** while a process holds its lock. On this host the kernel says so
+(/proc/locks, read without touching the lock, so a run starting meanwhile is never refused);
+for a lock taken on another host (a Slurm node), the run counts as running only while it keeps
+writing (a row, its log or its checkpoint within the last `--stale` minutes), so the lock file a
+lost node leaves behind is reported as **interrupted**, like any unfinished run nobody holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import socket
+import sys
+import time
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from coevolve import rundir
+from coevolve.config import NON_RESULT_KEYS
+
+RUNNING, INTERRUPTED, FINISHED, FAILED, DAMAGED, PENDING = (
+    "running", "interrupted", "finished", "failed", "damaged", "pending")
+STATES = (RUNNING, INTERRUPTED, FAILED, DAMAGED, PENDING, FINISHED)
+RECENT = 10  # generations over which the recent speed is measured
+IDENTITY_KEYS = ("robot.name", "condition.name", "seed", "budget.steps", "budget.name")
+
+
+@dataclass
+class RunStatus:
+    path: Path
+    robot: str = "?"
+    condition: str = "?"
+    seed: int | None = None
+    state: str = INTERRUPTED
+    steps: int = 0
+    budget: int | None = None
+    best: float = math.nan
+    rate: float = math.nan  # recent env steps per second, while running
+    error: str | None = None
+    notes: list[str] = field(default_factory=list)
+    config: dict[str, Any] = field(default_factory=dict, repr=False)
+    commit: str | None = None
+
+    @property
+    def remaining(self) -> int:
+        return 0 if self.state == FINISHED or self.budget is None else max(0,
+                                                                          self.budget - self.steps)
+
+    @property
+    def eta_seconds(self) -> float:
+        if self.state != RUNNING or not self.rate > 0:
+            return math.nan
+        return self.remaining / self.rate
+
+
+# ------------------------------------------------------------------------------------ locks
+def held_locks() -> set[tuple[int, int, int]]:
+    """(major, minor, inode) of every file locked on this host (Linux's /proc/locks)."""
+    try:
+        text = Path("/proc/locks").read_text()
+    except OSError:
+        return set()
+    held = set()
+    for line in text.splitlines():
+        parts = line.split()
+        dev = next((p for p in parts if p.count(":") == 2), None)
+        if dev is None:
+            continue
+        major, minor, inode = dev.split(":")
+        try:
+            held.add((int(major, 16), int(minor, 16), int(inode)))
+        except ValueError:
+            continue
+    return held
+
+
+def _holder_host(text: str) -> str | None:
+    """The host of the runner's lock record `pid N on HOST since T`."""
+    words = text.split()
+    return words[3] if len(words) >= 4 and words[0] == "pid" and words[2] == "on" else None
+
+
+def _last_write(run_dir: Path) -> float:
+    names = (rundir.GENERATIONS, rundir.LOG, rundir.CHECKPOINT, rundir.PROVENANCE)
+    times = [(run_dir / n).stat().st_mtime for n in names if (run_dir / n).exists()]
+    return max(times, default=0.0)
+
+
+def lock_held(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: float,
+              now: float) -> bool:
+    """Whether a live process runs `run_dir` (see the module docstring)."""
+    path = run_dir / rundir.LOCK
+    try:
+        st = path.stat()
+        text = path.read_text(errors="replace").strip()
+    except OSError:
+        return False
+    if (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino) in held:
+        return True
+    host = _holder_host(text)
+    if host is None or host == socket.gethostname():
+        return False  # released (the runner empties it), or held here by nobody: stale
+    return now - _last_write(run_dir) < stale_seconds
+
+
+# ------------------------------------------------------------------------------------ runs
+def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in config.items():
+        if isinstance(v, dict):
+            out |= _flat(v, f"{prefix}{k}.")
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: float,
+             now: float) -> RunStatus:
+    """One run's status; a damaged file makes it `damaged`, with the reader's one line."""
+    s = RunStatus(Path(run_dir))
+    try:
+        prov = rundir.read_provenance(run_dir) or {}
+        config = prov.get("config") or rundir.read_config(run_dir) or {}
+        gens = rundir.read_generations(run_dir)
+        final = rundir.read_final(run_dir)
+    except rundir.RunDirError as err:
+        s.state, s.error = DAMAGED, str(err)
+        return s
+    s.robot = (config.get("robot") or {}).get("name") or prov.get("robot") or "?"
+    s.condition = (config.get("condition") or {}).get("name") or prov.get("condition") or "?"
+    s.seed = config.get("seed", prov.get("seed"))
+    s.budget = prov.get("budget_steps") or (config.get("budget") or {}).get("steps")
+    s.config = {k: v for k, v in _flat(config).items()
+                if not k.startswith(NON_RESULT_KEYS) and k not in IDENTITY_KEYS}
+    s.commit = (prov.get("git") or {}).get("commit")
+    if gens is not None and len(gens):
+        s.steps = int(gens["steps"].iloc[-1])
+        s.best = float(gens["best_post_eval"].iloc[-1])
+        tail = gens.tail(RECENT + 1)
+        span = float(tail["wall_time"].iloc[-1] - tail["wall_time"].iloc[0])
+        if len(tail) > 1 and span > 0:
+            s.rate = float(tail["steps"].iloc[-1] - tail["steps"].iloc[0]) / span
+        elif "steps_per_second" in gens:
+            s.rate = float(gens["steps_per_second"].iloc[-1])
+    if lock_held(run_dir, held, stale_seconds, now):
+        s.state = RUNNING
+    elif prov.get("status") == "finished" and final is not None:
+        s.state = FINISHED
+    elif prov.get("status") == "failed":
+        s.state, s.error = FAILED, prov.get("error")
+    else:
+        s.state = INTERRUPTED
+    if s.state != RUNNING:
+        s.rate = math.nan
+    return s
+
+
+def mark_outliers(runs: list[RunStatus]) -> None:
+    """Note the runs of another experiment or older code than most runs in the same tree."""
+    if not runs:
+        return
+    runs = [r for r in runs if r.state != PENDING]
+    commits = Counter(r.commit for r in runs if r.state != DAMAGED)
+    usual_commit = commits.most_common(1)[0][0] if commits else None
+    for group in _groups(runs).values():
+        keys = Counter(tuple(sorted((k, repr(v)) for k, v in r.config.items())) for r in group)
+        usual = dict(keys.most_common(1)[0][0]) if keys else {}
+        for r in group:
+            mine = {k: repr(v) for k, v in r.config.items()}
+            differs = sorted(k for k in set(mine) | set(usual) if mine.get(k) != usual.get(k))
+            if differs and len(keys) > 1:
+                shown = ", ".join(f"{k}={r.config.get(k)}" for k in differs[:3])
+                r.notes.append(f"other config ({shown}{', ...' if len(differs) > 3 else ''})")
+    for r in runs:
+        if r.commit and usual_commit and r.commit != usual_commit:
+            r.notes.append(f"older or other code ({r.commit[:8]})")
+
+
+def _groups(runs: Iterable[RunStatus]) -> dict[tuple[str, str], list[RunStatus]]:
+    out: dict[tuple[str, str], list[RunStatus]] = {}
+    for r in runs:
+        out.setdefault((r.robot, r.condition), []).append(r)
+    return out
+
+
+def pending(sweep_dir: Path, existing: set[Path]) -> list[RunStatus]:
+    """The jobs of the sweep's latest command (Hydra's multirun.yaml) that have no run directory
+    yet, with their budgets (each job composed as the sweep composes it)."""
+    from coevolve import plan
+
+    found = rundir.read_sweep_task(sweep_dir)
+    if found is None or found[1] != rundir.DEFAULT_SUBDIR:
+        return []  # not a sweep, or its jobs are placed where only Hydra knows
+    task = [o for o in found[0] if not o.lstrip("+~").startswith(("hydra.", "hydra/"))]
+    jobs = plan.sweep_jobs(task, None).jobs
+    out = []
+    for overrides, job in zip(plan.expand(task), jobs, strict=True):
+        given = dict(o.split("=", 1) for o in overrides if "=" in o)
+        seed = int(given.get("seed", 0))
+        path = Path(sweep_dir) / job.robot / job.condition / f"seed_{seed}"
+        if path.resolve() not in existing:
+            out.append(RunStatus(path, job.robot, job.condition, seed, PENDING,
+                                 budget=job.budget))
+    return out
+
+
+def collect(dirs: Sequence[str | Path], stale_minutes: float = 15.0) -> list[RunStatus]:
+    now = time.time()
+    held = held_locks()
+    found = rundir.find_runs(dirs)
+    runs = [read_run(d, held, stale_minutes * 60.0, now) for d in found]
+    existing = {d.resolve() for d in found}
+    for d in dirs:
+        try:
+            runs += pending(Path(d), existing)
+        except (rundir.RunDirError, ValueError) as err:  # a sweep whose jobs no longer compose
+            print(f"status: {d}: the jobs not started yet are not shown ({err})",
+                  file=sys.stderr)
+    mark_outliers(runs)
+    return sorted(runs, key=lambda r: (r.robot, r.condition, -1 if r.seed is None else r.seed,
+                                       str(r.path)))
+
+
+# ---------------------------------------------------------------------------------- report
+def duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "-"
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    d, h = divmod(h, 24)
+    return f"{d}d {h:02d}:{m:02d}" if d else f"{h}:{m:02d}:{s:02d}"
+
+
+def _pct(done: int, budget: int | None) -> str:
+    return f"{100 * min(1.0, done / budget):5.1f}%" if budget else "    ?"
+
+
+def render(runs: list[RunStatus], dirs: Sequence[str | Path]) -> str:
+    """The status table, the totals and the campaign's projected end."""
+    if not runs:
+        return "no runs under " + ", ".join(map(str, dirs))
+    lines = [f"{'robot':8} {'condition':11} {'seed':>4}  {'state':11} {'steps':>11} "
+             f"{'budget':>11} {'done':>6}  {'best':>9} {'steps/s':>8} {'ETA':>10}  notes"]
+    for r in runs:
+        notes = list(r.notes)
+        if r.error:
+            notes.append(r.error)
+        seed = "?" if r.seed is None else str(r.seed)
+        rate = f"{r.rate:8.0f}" if math.isfinite(r.rate) else f"{'-':>8}"
+        best = f"{r.best:9.2f}" if math.isfinite(r.best) else f"{'-':>9}"
+        budget = f"{r.budget:11d}" if r.budget else f"{'?':>11}"
+        lines.append(f"{r.robot:8} {r.condition:11} {seed:>4}  {r.state:11} {r.steps:11d} "
+                     f"{budget} {_pct(r.steps, r.budget):>6}  {best} {rate} "
+                     f"{duration(r.eta_seconds):>10}  {'; '.join(notes)}".rstrip())
+    lines += ["", f"{'robot':8} {'condition':11} {'runs':>4}  {'states':40} {'steps done':>12} "
+              f"{'of':>12} {'done':>6}"]
+    for (robot, condition), group in sorted(_groups(runs).items()):
+        counts = Counter(r.state for r in group)
+        states = ", ".join(f"{counts[s]} {s}" for s in STATES if counts[s])
+        done = sum(r.steps if r.state != FINISHED else max(r.steps, r.budget or 0)
+                   for r in group)
+        total = sum(r.budget or 0 for r in group)
+        lines.append(f"{robot:8} {condition:11} {len(group):4d}  {states:40} {done:12d} "
+                     f"{total:12d} {_pct(done, total):>6}")
+    remaining = sum(r.remaining for r in runs if r.state != DAMAGED)
+    rate = sum(r.rate for r in runs if r.state == RUNNING and math.isfinite(r.rate))
+    n_running = sum(r.state == RUNNING for r in runs)
+    lines.append("")
+    if remaining == 0:
+        lines.append(f"campaign: all {len(runs)} runs finished")
+    elif rate > 0:
+        end = time.time() + remaining / rate
+        lines.append(f"campaign: {remaining:,} steps to go at {rate:,.0f} steps/s ({n_running} "
+                     f"running): about {duration(remaining / rate)}, ending around "
+                     f"{time.strftime('%Y-%m-%d %H:%M', time.localtime(end))} (if the runs "
+                     "still to start get the same speed)")
+    else:
+        lines.append(f"campaign: {remaining:,} steps to go and nothing running: run the "
+                     "sweep's command again to resume it")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m coevolve.status", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="sweep or run directories")
+    p.add_argument("--watch", nargs="?", type=float, const=30.0, default=None,
+                   metavar="SECONDS", help="refresh every SECONDS (default 30) until Ctrl-C")
+    p.add_argument("--stale", type=float, default=15.0, metavar="MINUTES",
+                   help="a lock taken on another host counts as running only if the run wrote "
+                   "something within this many minutes (default: %(default)s)")
+    args = p.parse_args(argv)
+    try:
+        while True:
+            text = render(collect(args.dirs, args.stale), args.dirs)
+            if args.watch is None:
+                print(text)
+                return 0
+            print("\033[2J\033[H" + time.strftime("%H:%M:%S  ") + text, flush=True)
+            time.sleep(args.watch)
+    except FileNotFoundError as err:
+        print(f"status: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

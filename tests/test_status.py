@@ -1,0 +1,123 @@
+"""python -m coevolve.status: the state of every run of a campaign from its directories alone
+(finished, running, interrupted, failed, pending), stale locks included, and its projected end."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+from helpers import (
+    ROOT,
+    SMALL,
+    cli_env,
+    kill_group,
+    output,
+    start_cli,
+    wait_for_rows,
+)
+
+from analysis.synthetic import write_run
+from coevolve import status
+
+pytestmark = pytest.mark.slow
+
+
+def _row(text: str, seed: int, condition: str = "fixed") -> str:
+    [line] = [ln for ln in text.splitlines()
+              if ln.split()[:3] == ["walker", condition, str(seed)]]
+    return line
+
+
+def test_status_of_finished_running_interrupted_failed_and_stale_runs(tmp_path):
+    sweep = tmp_path / "sweep"
+    base = sweep / "walker" / "fixed"
+    write_run(base / "seed_0", seed=0, condition="fixed", budget_steps=10_000, n_generations=20)
+    write_run(base / "seed_1", seed=1, condition="fixed", budget_steps=10_000, n_generations=20,
+              status="failed", error="RuntimeError: the node caught fire", fraction_done=0.5)
+    write_run(base / "seed_2", seed=2, condition="fixed", budget_steps=10_000, n_generations=20,
+              status="running", fraction_done=0.5)  # killed: provenance still says running
+    stale = write_run(base / "seed_3", seed=3, condition="fixed", budget_steps=10_000,
+                      n_generations=20, status="running", fraction_done=0.5)
+    (stale / ".lock").write_text("pid 4242 on node-gone since 2026-01-01T00:00:00+00:00\n")
+    old = time.time() - 3600
+    for f in stale.iterdir():
+        os.utime(f, (old, old))
+    fresh = write_run(base / "seed_4", seed=4, condition="fixed", budget_steps=10_000,
+                      n_generations=20, status="running", fraction_done=0.5)
+    (fresh / ".lock").write_text("pid 4242 on node-7 since 2026-01-01T00:00:00+00:00\n")
+
+    running = sweep / "walker" / "coevolving" / "seed_0"  # a real run, holding its lock here
+    proc = start_cli(running, ["robot=walker", "condition=coevolving", "budget.steps=10000000",
+                               *SMALL])
+    try:
+        wait_for_rows(proc, running, 3)
+        text = status.render(status.collect([sweep]), [sweep])
+        live = _row(text, 0, "coevolving").split()
+        assert live[3] == "running" and float(live[8]) > 0  # steps/s
+        assert ":" in live[9]  # an ETA
+    finally:
+        kill_group(proc)
+    assert _row(text, 0).split()[3] == "finished"
+    assert "failed" in _row(text, 1) and "the node caught fire" in _row(text, 1)
+    assert _row(text, 2).split()[3] == "interrupted"
+    assert _row(text, 3).split()[3] == "interrupted"  # a lost node's lock, an hour quiet
+    assert _row(text, 4).split()[3] == "running"  # another host's lock, still writing
+    totals = text.split("\n\n")[1]  # per robot and condition
+    assert "1 running, 2 interrupted, 1 failed, 1 finished" in totals
+    assert "campaign:" in text and "steps to go at" in text
+
+    # killed: its lock file stays behind, but nobody holds it any more
+    after = status.render(status.collect([sweep]), [sweep])
+    assert _row(after, 0, "coevolving").split()[3] == "interrupted"
+
+
+def test_jobs_not_started_are_pending_and_other_configs_are_marked(tmp_path):
+    sweep = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "coevolve", "-m", "robot=walker", "condition=fixed",
+           "seed=0,1,2", "budget.steps=300", *SMALL, "evaluation.workers=1",
+           f"hydra.sweep.dir={sweep}"]
+    done = subprocess.run(cmd, cwd=ROOT, env=cli_env(), capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, output(done)[-2000:]
+    shutil.rmtree(sweep / "walker" / "fixed" / "seed_2")  # as if its job had not started
+    other = sweep / "walker" / "fixed" / "seed_9"  # another experiment in the same tree
+    shutil.copytree(sweep / "walker" / "fixed" / "seed_1", other)
+    prov = json.loads((other / "provenance.json").read_text())
+    prov["seed"] = prov["config"]["seed"] = 9
+    prov["config"]["es"]["sigma"] = 0.5
+    (other / "provenance.json").write_text(json.dumps(prov))
+    shown = subprocess.run([sys.executable, "-m", "coevolve.status", str(sweep)], cwd=ROOT,
+                           env=cli_env(), capture_output=True, text=True, timeout=120)
+    assert shown.returncode == 0, output(shown)[-2000:]
+    text = shown.stdout
+    assert _row(text, 2).split()[3] == "pending" and "300" in _row(text, 2)
+    assert _row(text, 0).split()[3] == _row(text, 1).split()[3] == "finished"
+    assert "other config (" in _row(text, 9) and "es.sigma=0.5" in _row(text, 9)
+    assert "other config" not in _row(text, 0)
+
+
+def test_no_runs_and_a_missing_directory(tmp_path):
+    assert status.render([], [tmp_path]).startswith("no runs under")
+    assert status.main([str(tmp_path / "nope")]) == 2
+
+
+def test_held_locks_are_read_from_the_kernel(tmp_path):
+    import fcntl
+
+    path = tmp_path / ".lock"
+    with open(path, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        st = path.stat()
+        assert (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino) in status.held_locks()
+    assert (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino) not in status.held_locks()
+
+
+def test_durations_read_like_a_clock():
+    assert status.duration(3725) == "1:02:05"
+    assert status.duration(2 * 86400 + 3600 * 5 + 60) == "2d 05:01"
+    assert status.duration(float("nan")) == "-"
