@@ -11,7 +11,8 @@ from pathlib import Path
 
 from coevolve import numerics
 
-SECTIONS = ("world_bench", "es_bench", "evolution_bench", "analysis_bench", "numerics_bench")
+SECTIONS = ("world_bench", "run_bench", "es_bench", "evolution_bench", "analysis_bench",
+            "numerics_bench")
 
 
 def main() -> None:

@@ -41,7 +41,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 FULL_ROBOT = "chain7"
 
 
-def _settings(robot: str, condition: str, workers: int, budget: int, extra: tuple[str, ...] = (),
+def settings_for(robot: str, condition: str, workers: int, budget: int, extra: tuple[str, ...] = (),
               **over) -> EvolutionSettings:
     """The settings `python -m coevolve robot=<robot> condition=<condition> <extra>` would run
     (no checkpoints before the end; `over` replaces fields)."""
@@ -59,7 +59,7 @@ def _settings(robot: str, condition: str, workers: int, budget: int, extra: tupl
     return dataclasses.replace(s, checkpoint_seconds=math.inf, **over)
 
 
-def _evolve(settings: EvolutionSettings) -> tuple[Timings, list[dict[str, str]], float]:
+def evolve(settings: EvolutionSettings) -> tuple[Timings, list[dict[str, str]], float]:
     """Run to the budget in a throw-away directory: (timings, generations.csv rows, wall s)."""
     import csv
 
@@ -80,9 +80,9 @@ def _full_length(workers: int, generations: int, pairs: int, seed: int = 0,
                  ) -> dict[str, list[float]]:
     """Per-generation figures of `generations` chain7 generations of full-length episodes."""
     per_gen = (2 * pairs + 1 + 3) * 1000
-    s = _settings(FULL_ROBOT, "coevolving", workers, (generations - 1) * per_gen + 1,
+    s = settings_for(FULL_ROBOT, "coevolving", workers, (generations - 1) * per_gen + 1,
                   (f"es.pairs={pairs}", f"seed={seed}"), final_episodes=1)
-    t, rows, _ = _evolve(s)
+    t, rows, _ = evolve(s)
     assert len(t.generations) == generations, (len(t.generations), generations)
     lengths = {float(r["episode_steps_mean"]) for r in rows}
     assert lengths == {1000.0}, f"{FULL_ROBOT} episodes were not full length: {lengths}"
@@ -114,8 +114,8 @@ def _alternating(repeats: int, pairs: int) -> tuple[dict[int, dict[str, list[flo
 
 
 def _walker_1e6(workers: int = 2, steps: int = 1_000_000) -> dict[str, float]:
-    s = _settings("walker", "coevolving", workers, steps, final_episodes=10)
-    t, rows, wall = _evolve(s)
+    s = settings_for("walker", "coevolving", workers, steps, final_episodes=10)
+    t, rows, wall = evolve(s)
     done = int(rows[-1]["steps"])
     gen_wall = sum(t.generations)
     return {

@@ -25,7 +25,7 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-def _loop_ratio(sim: Simulator, repeats: int) -> tuple[float, float, float]:
+def loop_speeds(sim: Simulator, repeats: int) -> tuple[float, float, float]:
     """Median over repeats of (our steps/s, bare steps/s) over the same episodes."""
     rng = np.random.default_rng(0)
     genes = sim.body.zeros()
@@ -77,7 +77,7 @@ def run(quick: bool = False) -> dict[str, float]:
     print(f"{'robot':8} {'ours steps/s':>13} {'bare steps/s':>13} {'ratio':>6} {'rebuild ms':>11}")
     for robot in ROBOTS:
         with Simulator(robot) as sim:
-            ours, bare, ratio = _loop_ratio(sim, repeats)
+            ours, bare, ratio = loop_speeds(sim, repeats)
             rebuild = _rebuild_ms(sim, 50 if quick else 200, repeats)
         figures |= {f"env_steps_per_s_{robot}": round(ours, 1),
                     f"bare_steps_per_s_{robot}": round(bare, 1),

@@ -140,6 +140,12 @@ class Simulator:
     def build(self, genes: np.ndarray | Sequence[float]) -> tuple[_Robot, BodyPlan]:
         """Reset the world and load the body of `genes` (the one reset path of every episode)."""
         plan = self.body.plan(genes)
+        self.reset_world()
+        plane = self.add_plane()
+        return self.scan(self.load(plan), plane), plan
+
+    def reset_world(self) -> None:
+        """An empty world with the reference's physics parameters."""
         c, s = self.client, self.settings
         pb.resetSimulation(physicsClientId=c)
         pb.setGravity(0, 0, s.gravity, physicsClientId=c)
@@ -148,20 +154,28 @@ class Simulator:
             fixedTimeStep=s.timestep, numSolverIterations=s.solver_iterations,
             numSubSteps=s.substeps, deterministicOverlappingPairs=1, enableFileCaching=0,
             physicsClientId=c)
+
+    def add_plane(self) -> int:
+        """The ground: a procedural plane (no file to parse) with the reference's contact."""
+        c, s = self.client, self.settings
         plane = pb.createMultiBody(
             0, pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c), physicsClientId=c)
         pb.changeDynamics(plane, -1, lateralFriction=s.plane_friction,
                           restitution=s.plane_restitution, physicsClientId=c)
+        return plane
+
+    def load(self, plan: BodyPlan) -> int:
+        """Load the body's MJCF into the world; its unique id."""
         with open(self._path, "w") as f:
             f.write(plan.mjcf)
         try:
-            uid = pb.loadMJCF(self._path, physicsClientId=c)[0]
+            return pb.loadMJCF(self._path, physicsClientId=self.client)[0]
         except pb.error as err:
             raise SimulationError(f"{self.body.robot}: pybullet could not load the body: {err}") \
                 from err
-        return self._scan(uid, plane), plan
 
-    def _scan(self, uid: int, plane: int) -> _Robot:
+    def scan(self, uid: int, plane: int) -> _Robot:
+        """Find the loaded body's joints and links by name, and turn its default motors off."""
         c = self.client
         n = pb.getNumJoints(uid, physicsClientId=c)
         infos = [pb.getJointInfo(uid, j, physicsClientId=c) for j in range(n)]
@@ -192,12 +206,16 @@ class Simulator:
     def reset(self, genes: np.ndarray | Sequence[float], seed: Seed) -> Start:
         """Build the body and perturb its joints: the start state of one episode."""
         robot, plan = self.build(genes)
+        self.perturb(robot, seed)
+        return Start(robot, plan)
+
+    def perturb(self, robot: _Robot, seed: Seed) -> None:
+        """Set the actuated joints to the episode's random start angles, at rest."""
         rng = np.random.default_rng(seed if not isinstance(seed, Sequence) else list(seed))
         q0 = rng.uniform(-self.settings.joint_perturbation, self.settings.joint_perturbation,
                          len(robot.active))
         for j, q in zip(robot.active, q0.tolist(), strict=True):
             pb.resetJointState(robot.uid, j, q, 0.0, physicsClientId=self.client)
-        return Start(robot, plan)
 
     def episode(self, genes: np.ndarray | Sequence[float], controller: Controller, seed: Seed,
                 max_steps: int | None = None, record: bool = False) -> EpisodeResult:

@@ -1,0 +1,188 @@
+"""Speed of real runs against the bare PyBullet loop, and what every episode costs besides steps.
+
+A run early in evolution (and all of a reduced-scale study) has episodes of ~20–100 steps, so what
+each episode pays once (a fresh world, the ground, the body's MJCF, finding its joints, the joint
+perturbation, the policy's set-up, the messages to and from a worker) weighs as much as the
+physics. Figures (medians over repeats; each repeat measures the bare loop, then runs both
+conditions, so a slow phase of the shared machine falls on all alike):
+
+* ``run_efficiency_<robot>_<condition>``: env steps/s of a real run (`Evolution` writing a run
+  directory, 1 worker, seed 0, generations after the first two and before the last, i.e. at a
+  steady generation rate) ÷ the bare-loop steps/s of the same robot (world_bench's bare loop:
+  torque call and `stepSimulation` only). ``run_efficiency_<robot>`` is the lower condition.
+  Walker runs as a researcher runs it (20 pairs); chain7 with 5 pairs (its 1000-step episodes make
+  a 20-pair generation take ~15 s, and the pairs change no per-step or per-episode cost).
+* ``episode_overhead_ms_<part>_<robot>_<condition>`` and ``episode_overhead_share_<part>_…``: the
+  per-episode cost of each part of the start of an episode, timed inside real episodes as a
+  worker runs them (the Simulator's build steps and the policy set-up, wrapped with a clock), and
+  ``transfer``: pickling and unpickling the episode's task and outcome, which every episode pays
+  with 2 or more workers. Shares are of the sum of the parts.
+"""
+
+from __future__ import annotations
+
+import pickle
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from bench.evolution_bench import evolve, settings_for
+from bench.world_bench import loop_speeds
+from coevolve.evolution import evaluation
+from coevolve.evolution.engine import EvolutionSettings
+from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
+from coevolve.evolution.genome import Genome
+from coevolve.world import Simulator
+
+ROBOTS = ("walker", "chain7")
+CONDITIONS = ("fixed", "coevolving")
+# (budget, extra overrides) of the timed run; budgets give ~20 walker and 4 chain7 generations
+RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
+    "walker": (60_000, ()),
+    "chain7": (42_001, ("es.pairs=5",)),
+}
+QUICK_RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
+    "walker": (20_000, ()),
+    "chain7": (24_001, ("es.pairs=2",)),
+}
+WARMUP = 2  # generations left out at the start (the first also runs its own candidates)
+# the parts of an episode's start, as the Simulator's build steps and the evaluator name them
+SIM_PARTS = ("reset_world", "add_plane", "load", "scan", "perturb")
+PARTS = ("reset_world", "add_plane", "plan", "load", "scan", "perturb", "policy", "transfer")
+
+
+def _settings(robot: str, condition: str, quick: bool = False) -> EvolutionSettings:
+    steps, extra = (QUICK_RUNS if quick else RUNS)[robot]
+    return settings_for(robot, condition, 1, steps, ("seed=0", *extra), final_episodes=1)
+
+
+def steady_rate(settings: EvolutionSettings) -> float:
+    """Env steps/s of a run over its steady generations (not the first WARMUP, not the last)."""
+    timings, rows, _ = evolve(settings)
+    steps = np.diff([0, *(int(r["steps"]) for r in rows)])
+    keep = slice(WARMUP, len(rows) - 1)
+    if len(steps[keep]) < 1:
+        raise RuntimeError(f"{settings.robot}: only {len(rows)} generations; raise the budget")
+    return float(steps[keep].sum() / sum(timings.generations[keep]))
+
+
+def _bare(robot: str, repeats: int) -> float:
+    with Simulator(robot) as sim:
+        return loop_speeds(sim, repeats)[1]
+
+
+# ------------------------------------------------------------------------------ episode parts
+class _Clock:
+    """Seconds spent in named callables, wrapped in place (instance or module attributes)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def wrap(self, owner: Any, name: str, part: str | None = None) -> None:
+        inner: Callable[..., Any] = getattr(owner, name)
+        key = part or name
+        self.seconds.setdefault(key, 0.0)
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                self.seconds[key] += time.perf_counter() - t0
+
+        setattr(owner, name, timed)
+
+
+def _tasks(settings: EvolutionSettings, evaluator: Evaluator, n: int) -> list[EpisodeTask]:
+    """Episode tasks like a generation's: brains near the initial one, the condition's bodies."""
+    net, body = evaluator.network, evaluator.sim.body
+    genome = Genome.make(settings.condition, net.n_params, body.n_genes, None)
+    rng = np.random.default_rng(3)
+    x0 = genome.initial(net.init_params(rng))
+    mean, std = np.zeros(net.n_in), np.ones(net.n_in)
+    tasks = []
+    for k in range(n):
+        brain, genes = genome.split(x0 + 0.02 * rng.standard_normal(x0.size))
+        tasks.append(EpisodeTask(brain, genes, mean, std, np.random.SeedSequence([k, 1]),
+                                 np.random.SeedSequence([k, 2])))
+    return tasks
+
+
+def episode_parts(robot: str, condition: str, episodes: int) -> dict[str, float]:
+    """Mean ms per episode of each part, over `episodes` real episodes run in order."""
+    s = _settings(robot, condition)
+    spec = EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
+                         s.body_options)
+    evaluator = Evaluator(spec)
+    clock = _Clock()
+    for name in SIM_PARTS:
+        clock.wrap(evaluator.sim, name)
+    clock.wrap(evaluator.sim.body, "plan")
+    policy_class = evaluation.Policy
+    clock.wrap(evaluation, "Policy", "policy")
+    clock.seconds["transfer"] = 0.0
+    try:
+        for task in _tasks(s, evaluator, episodes):
+            outcome = evaluator(task)
+            t0 = time.perf_counter()
+            pickle.loads(pickle.dumps(task))
+            pickle.loads(pickle.dumps(outcome))
+            clock.seconds["transfer"] += time.perf_counter() - t0
+    finally:
+        evaluation.Policy = policy_class  # type: ignore[misc]
+        evaluator.close()
+    return {part: clock.seconds[part] / episodes * 1e3 for part in PARTS}
+
+
+# ------------------------------------------------------------------------------------- run
+def run(quick: bool = False) -> dict[str, float]:
+    """Real-run efficiency of walker and chain7 (fixed, co-evolving) and the per-episode split."""
+    repeats = 1 if quick else 5
+    ratios: dict[tuple[str, str], list[float]] = {}
+    rates: dict[tuple[str, str], list[float]] = {}
+    bares: dict[str, list[float]] = {}
+    for _ in range(repeats):
+        for robot in ROBOTS:
+            bare = _bare(robot, 3)
+            bares.setdefault(robot, []).append(bare)
+            for condition in CONDITIONS:
+                rate = steady_rate(_settings(robot, condition, quick))
+                rates.setdefault((robot, condition), []).append(rate)
+                ratios.setdefault((robot, condition), []).append(rate / bare)
+    figures: dict[str, float] = {}
+    print(f"real runs, 1 worker, {repeats} repeats (medians): env steps/s ÷ bare-loop steps/s")
+    for robot in ROBOTS:
+        figures[f"run_bare_steps_per_s_{robot}"] = round(statistics.median(bares[robot]), 1)
+        for condition in CONDITIONS:
+            key = (robot, condition)
+            figures[f"run_steps_per_s_{robot}_{condition}"] = round(
+                statistics.median(rates[key]), 1)
+            figures[f"run_efficiency_{robot}_{condition}"] = round(
+                statistics.median(ratios[key]), 4)
+            print(f"  {robot:7} {condition:11} {statistics.median(rates[key]):7.0f} steps/s  "
+                  f"bare {statistics.median(bares[robot]):7.0f}  efficiency "
+                  f"{statistics.median(ratios[key]):.3f}  "
+                  f"({', '.join(f'{x:.3f}' for x in ratios[key])})")
+        figures[f"run_efficiency_{robot}"] = min(
+            figures[f"run_efficiency_{robot}_{c}"] for c in CONDITIONS)
+    print("per-episode overhead, ms (share of the parts' sum); transfer is paid with >= 2 "
+          "workers")
+    for robot in ROBOTS:
+        for condition in CONDITIONS:
+            ms = episode_parts(robot, condition, 20 if quick or robot != "walker" else 300)
+            total = sum(ms.values())
+            figures[f"episode_overhead_ms_{robot}_{condition}"] = round(total, 4)
+            for part, v in ms.items():
+                figures[f"episode_overhead_ms_{part}_{robot}_{condition}"] = round(v, 4)
+                figures[f"episode_overhead_share_{part}_{robot}_{condition}"] = round(
+                    v / total, 4)
+            print(f"  {robot:7} {condition:11} {total:6.3f} ms: " + ", ".join(
+                f"{part} {v:.3f} ({v / total:.0%})" for part, v in ms.items()))
+    return figures
+
+
+if __name__ == "__main__":
+    run()
