@@ -32,6 +32,7 @@ import os
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from coevolve.evolution.engine import Evolution, EvolutionSettings, Timings
@@ -59,8 +60,10 @@ def settings_for(robot: str, condition: str, workers: int, budget: int, extra: t
     return dataclasses.replace(s, checkpoint_seconds=math.inf, **over)
 
 
-def evolve(settings: EvolutionSettings) -> tuple[Timings, list[dict[str, str]], float]:
-    """Run to the budget in a throw-away directory: (timings, generations.csv rows, wall s)."""
+def evolve(settings: EvolutionSettings, hook: Callable[[Evolution], None] | None = None,
+           ) -> tuple[Timings, list[dict[str, str]], float]:
+    """Run to the budget in a throw-away directory: (timings, generations.csv rows, wall s);
+    `hook` sees the run before it starts (e.g. to wrap its methods with a clock)."""
     import csv
 
     with tempfile.TemporaryDirectory(prefix="evolution-bench-") as d:
@@ -68,6 +71,8 @@ def evolve(settings: EvolutionSettings) -> tuple[Timings, list[dict[str, str]], 
         recorder = RunRecorder(run_dir, settings.robot, settings.squash,
                                dict(settings.body_options))
         evo = Evolution(settings, run_dir, recorder)
+        if hook is not None:
+            hook(evo)
         start = time.perf_counter()
         evo.run()
         wall = time.perf_counter() - start

@@ -10,6 +10,8 @@ conditions, so a slow phase of the shared machine falls on all alike):
   directory, 1 worker, seed 0, generations after the first two and before the last, i.e. at a
   steady generation rate) ÷ the bare-loop steps/s of the same robot (world_bench's bare loop:
   torque call and `stepSimulation` only). ``run_efficiency_<robot>`` is the lower condition.
+  Seconds are CPU seconds of this process (a 1-worker run is one single-threaded process), so
+  colleagues' jobs on the shared cores do not count; on a quiet machine they are wall seconds.
   Walker runs as a researcher runs it (20 pairs); chain7 with 5 pairs (its 1000-step episodes make
   a 20-pair generation take ~15 s, and the pairs change no per-step or per-episode cost).
 * ``episode_overhead_ms_<part>_<robot>_<condition>`` and ``episode_overhead_share_<part>_…``: the
@@ -23,16 +25,15 @@ from __future__ import annotations
 
 import pickle
 import statistics
-import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from bench.evolution_bench import evolve, settings_for
-from bench.world_bench import loop_speeds
+from bench.world_bench import CLOCK, loop_speeds
 from coevolve.evolution import evaluation
-from coevolve.evolution.engine import EvolutionSettings
+from coevolve.evolution.engine import Evolution, EvolutionSettings
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
 from coevolve.evolution.genome import Genome
 from coevolve.world import Simulator
@@ -60,13 +61,27 @@ def _settings(robot: str, condition: str, quick: bool = False) -> EvolutionSetti
 
 
 def steady_rate(settings: EvolutionSettings) -> float:
-    """Env steps/s of a run over its steady generations (not the first WARMUP, not the last)."""
-    timings, rows, _ = evolve(settings)
+    """Env steps per CPU second of a run over its steady generations (not the first WARMUP, not
+    the last)."""
+    seconds: list[float] = []
+
+    def clock_generations(evo: Evolution) -> None:
+        inner = evo._generation
+
+        def timed(*args: Any) -> Any:
+            t0 = CLOCK()
+            out = inner(*args)
+            seconds.append(CLOCK() - t0)
+            return out
+
+        evo._generation = timed  # type: ignore[method-assign]
+
+    _, rows, _ = evolve(settings, clock_generations)
     steps = np.diff([0, *(int(r["steps"]) for r in rows)])
     keep = slice(WARMUP, len(rows) - 1)
     if len(steps[keep]) < 1:
         raise RuntimeError(f"{settings.robot}: only {len(rows)} generations; raise the budget")
-    return float(steps[keep].sum() / sum(timings.generations[keep]))
+    return float(steps[keep].sum() / sum(seconds[keep]))
 
 
 def _bare(robot: str, repeats: int) -> float:
@@ -87,11 +102,11 @@ class _Clock:
         self.seconds.setdefault(key, 0.0)
 
         def timed(*args: Any, **kwargs: Any) -> Any:
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             try:
                 return inner(*args, **kwargs)
             finally:
-                self.seconds[key] += time.perf_counter() - t0
+                self.seconds[key] += CLOCK() - t0
 
         setattr(owner, name, timed)
 
@@ -127,10 +142,10 @@ def episode_parts(robot: str, condition: str, episodes: int) -> dict[str, float]
     try:
         for task in _tasks(s, evaluator, episodes):
             outcome = evaluator(task)
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             pickle.loads(pickle.dumps(task))
             pickle.loads(pickle.dumps(outcome))
-            clock.seconds["transfer"] += time.perf_counter() - t0
+            clock.seconds["transfer"] += CLOCK() - t0
     finally:
         evaluation.Policy = policy_class  # type: ignore[misc]
         evaluator.close()

@@ -2,7 +2,9 @@
 
 Both loops start from the same built and perturbed body and apply the same torque sequence; the
 bare loop makes only the torque call and `stepSimulation`. Body rebuild time and the memory growth
-over 5,000 rebuilds are measured too.
+over 5,000 rebuilds are measured too. Times are CPU seconds of this (single-threaded) process, so
+other processes on the shared cores slow neither loop down on paper; on a quiet machine they equal
+wall seconds.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from coevolve.body import ROBOTS
 from coevolve.world import Simulator
 
 STEPS_PER_REPEAT = 3000
+CLOCK = time.process_time
 
 
 def _rss_mb() -> float:
@@ -39,18 +42,18 @@ def loop_speeds(sim: Simulator, repeats: int) -> tuple[float, float, float]:
             actions = rng.uniform(-1, 1, (sim.settings.max_steps, sim.n_actions))
             feed = iter(actions)
             start = sim.reset(genes, seed)
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             result = sim.run(start, lambda _obs, feed=feed: next(feed))
-            t_ours += time.perf_counter() - t0
+            t_ours += CLOCK() - t0
             torques = (np.clip(actions[: result.steps], -1, 1) * sim.torque_scale).tolist()
             start = sim.reset(genes, seed)
             uid, active, c = start.robot.uid, start.robot.active, sim.client
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             for torque in torques:
                 pb.setJointMotorControlArray(uid, active, pb.TORQUE_CONTROL, forces=torque,
                                              physicsClientId=c)
                 pb.stepSimulation(physicsClientId=c)
-            t_bare += time.perf_counter() - t0
+            t_bare += CLOCK() - t0
             steps += result.steps
             episode += 1
         ours.append(steps / t_ours)
@@ -64,10 +67,10 @@ def _rebuild_ms(sim: Simulator, n: int, repeats: int) -> float:
     times = []
     for _ in range(repeats):
         genes = rng.normal(0, 0.5, (n, sim.body.n_genes))
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         for g in genes:
             sim.build(g)
-        times.append((time.perf_counter() - t0) / n * 1e3)
+        times.append((CLOCK() - t0) / n * 1e3)
     return statistics.median(times)
 
 
