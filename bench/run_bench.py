@@ -33,8 +33,8 @@ import numpy as np
 from bench.evolution_bench import evolve, settings_for
 from bench.world_bench import CLOCK, loop_speeds
 from coevolve.evolution import evaluation
-from coevolve.evolution.engine import Evolution, EvolutionSettings
-from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
+from coevolve.evolution.engine import Evolution, EvolutionSettings, evaluator_spec
+from coevolve.evolution.evaluation import EpisodeTask, Evaluator
 from coevolve.evolution.genome import Genome
 from coevolve.world import Simulator
 
@@ -85,7 +85,7 @@ def steady_rate(settings: EvolutionSettings) -> float:
 
 
 def _bare(robot: str, repeats: int) -> float:
-    with Simulator(robot) as sim:
+    with Simulator(robot, camera=False) as sim:
         return loop_speeds(sim, repeats)[1]
 
 
@@ -129,9 +129,7 @@ def _tasks(settings: EvolutionSettings, evaluator: Evaluator, n: int) -> list[Ep
 def episode_parts(robot: str, condition: str, episodes: int) -> dict[str, float]:
     """Mean ms per episode of each part, over `episodes` real episodes run in order."""
     s = _settings(robot, condition)
-    spec = EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
-                         s.body_options)
-    evaluator = Evaluator(spec)
+    evaluator = Evaluator(evaluator_spec(s))
     clock = _Clock()
     for name in SIM_PARTS:
         clock.wrap(evaluator.sim, name)

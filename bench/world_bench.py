@@ -79,7 +79,7 @@ def run(quick: bool = False) -> dict[str, float]:
     figures: dict[str, float] = {}
     print(f"{'robot':8} {'ours steps/s':>13} {'bare steps/s':>13} {'ratio':>6} {'rebuild ms':>11}")
     for robot in ROBOTS:
-        with Simulator(robot) as sim:
+        with Simulator(robot, camera=False) as sim:  # as evolution's workers run
             ours, bare, ratio = loop_speeds(sim, repeats)
             rebuild = _rebuild_ms(sim, 50 if quick else 200, repeats)
         figures |= {f"env_steps_per_s_{robot}": round(ours, 1),
@@ -87,7 +87,7 @@ def run(quick: bool = False) -> dict[str, float]:
                     f"env_step_ratio_{robot}": round(ratio, 4),
                     f"rebuild_ms_{robot}": round(rebuild, 3)}
         print(f"{robot:8} {ours:13.0f} {bare:13.0f} {ratio:6.3f} {rebuild:11.2f}")
-    with Simulator("chain13") as sim:
+    with Simulator("chain13", camera=False) as sim:
         rng = np.random.default_rng(2)
         for g in rng.normal(0, 0.5, (200, sim.body.n_genes)):
             sim.build(g)

@@ -76,6 +76,12 @@ class EvolutionSettings:
         return run_stream(self.seed, self.condition, self.seeding)
 
 
+def evaluator_spec(s: EvolutionSettings) -> EvaluatorSpec:
+    """What the run's workers build: its robot and world, no camera (they never draw)."""
+    return EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
+                         s.body_options, camera=False)
+
+
 @dataclass
 class Individual:
     brain: np.ndarray
@@ -207,9 +213,7 @@ class Evolution:
         if self.best is not None:
             self.recorder.best(self.best)
         self._last_save = time.monotonic()
-        spec = EvaluatorSpec(self.s.robot, self.s.squash, self.s.world, self.s.hidden,
-                             self.s.action_noise, self.s.task, self.s.body_options)
-        with EvaluationPool(spec, self.s.workers) as pool:
+        with EvaluationPool(evaluator_spec(self.s), self.s.workers) as pool:
             ahead = None
             while self.steps < self.s.budget_steps:
                 ahead = self._generation(pool, ahead)
@@ -389,4 +393,4 @@ def _duration(seconds: float) -> str:
 
 
 __all__ = ["CHECKPOINT", "EpisodeOutcome", "Evolution", "EvolutionSettings", "Individual",
-           "Recorder", "Timings"]
+           "Recorder", "Timings", "evaluator_spec"]

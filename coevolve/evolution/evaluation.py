@@ -51,6 +51,7 @@ class EvaluatorSpec:
     action_noise: float
     task: Task | None = None  # None: the robot's default task
     body_options: tuple[tuple[str, float], ...] = ()  # e.g. (("change_rate", 0.2),)
+    camera: bool = True  # False: evolution's workers, which never take a picture (faster loads)
 
 
 class Evaluator:
@@ -59,7 +60,7 @@ class Evaluator:
     def __init__(self, spec: EvaluatorSpec) -> None:
         self.spec = spec
         body = make_body(spec.robot, spec.squash, **dict(spec.body_options))
-        self.sim = Simulator(body, spec.world, task=spec.task)
+        self.sim = Simulator(body, spec.world, task=spec.task, camera=spec.camera)
         self.network = Network(self.sim.n_obs, self.sim.n_actions, spec.hidden)
 
     def __call__(self, task: EpisodeTask) -> EpisodeOutcome:

@@ -29,6 +29,8 @@ Controller = Callable[[np.ndarray], np.ndarray]
 Seed = int | Sequence[int] | np.random.SeedSequence
 OBS_CLIP = 5.0
 AT_LIMIT = 0.99  # |normalised position| above which a joint counts as at its limit
+RENDERER = "tinyRendererPlugin"  # pybullet's camera renderer, loaded into every client
+SHM = "/dev/shm"
 
 
 class SimulationError(RuntimeError):
@@ -85,6 +87,20 @@ def _notifying(step: Callable[..., None], on_step: Callable[[int], None]) -> Cal
     return stepped
 
 
+def _unload_renderer(client: int) -> None:
+    """Drop the client's built-in TinyRenderer: it only draws camera images, yet it meshes and
+    textures every shape loaded (most of the time of a body load and of the plane)."""
+    plugin = pb.loadPlugin(RENDERER, physicsClientId=client)  # the id of the loaded one
+    if plugin >= 0:
+        pb.unloadPlugin(plugin, physicsClientId=client)
+
+
+def _scratch_dir() -> str | None:
+    """Memory-backed temporary directory for the body files, if the machine has one: pybullet
+    only loads MJCF from a file, and every episode writes one."""
+    return SHM if os.path.isdir(SHM) and os.access(SHM, os.W_OK) else None
+
+
 @dataclass(frozen=True)
 class Start:
     """A built and perturbed body, ready to run."""
@@ -97,14 +113,18 @@ class Simulator:
     """A PyBullet DIRECT client that runs episodes of one robot."""
 
     def __init__(self, robot: str | Body, settings: WorldSettings | None = None,
-                 squash: str = "tanh", task: Task | None = None) -> None:
+                 squash: str = "tanh", task: Task | None = None, camera: bool = True) -> None:
+        """`camera=False`: no renderer in this client (evolution's workers never take a picture),
+        so loading a body does not also build the meshes and textures a camera would draw."""
         self.body = robot if isinstance(robot, Body) else make_body(robot, squash)
         self.task: Task = task or TASKS[self.body.robot]
         if self.task.robot != self.body.robot:
             raise ValueError(f"task of {self.task.robot!r} given for a {self.body.robot} body")
         self.settings = settings or WorldSettings()
         self.client = pb.connect(pb.DIRECT)
-        self._dir = tempfile.mkdtemp(prefix="coevolve-body-")
+        if not camera:
+            _unload_renderer(self.client)
+        self._dir = tempfile.mkdtemp(prefix="coevolve-body-", dir=_scratch_dir())
         self._path = os.path.join(self._dir, f"{self.body.robot}.xml")
         # N·m per unit action, per actuated joint
         self.torque_scale = np.asarray(self.task.motor_coefs) * self.task.power
