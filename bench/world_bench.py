@@ -2,13 +2,14 @@
 
 Both loops start from the same built and perturbed body and apply the same torque sequence; the
 bare loop makes only the torque call and `stepSimulation`. Body rebuild time and the memory growth
-over 5,000 rebuilds are measured too. Times are CPU seconds of this (single-threaded) process, so
-other processes on the shared cores slow neither loop down on paper; on a quiet machine they equal
-wall seconds.
+over 100,000 rebuilds (chain13, the most links) are measured too. Times are CPU seconds of this
+(single-threaded) process, so other processes on the shared cores slow neither loop down on
+paper; on a quiet machine they equal wall seconds.
 """
 
 from __future__ import annotations
 
+import os
 import resource
 import statistics
 import time
@@ -20,6 +21,7 @@ from coevolve.body import ROBOTS
 from coevolve.world import Simulator
 
 STEPS_PER_REPEAT = 3000
+REBUILDS = 100_000  # memory must stay flat over this many (COEVOLVE_BENCH_LONG=0: 5,000)
 CLOCK = time.process_time
 
 
@@ -74,6 +76,22 @@ def _rebuild_ms(sim: Simulator, n: int, repeats: int) -> float:
     return statistics.median(times)
 
 
+def rebuild_rss_growth(robot: str, n: int) -> list[float]:
+    """Resident memory growth (MB) after each fifth of `n` rebuilds of random bodies, on the
+    path evolution's workers take, counted from after 200 warm-up rebuilds."""
+    with Simulator(robot, camera=False) as sim:
+        rng = np.random.default_rng(2)
+        genes = rng.normal(0, 0.5, (1000, sim.body.n_genes))
+        for g in genes[:200]:
+            sim.build(g)
+        before, growth = _rss_mb(), []
+        for i in range(n):
+            sim.build(genes[i % len(genes)])
+            if (i + 1) % (n // 5) == 0:
+                growth.append(round(_rss_mb() - before, 2))
+    return growth
+
+
 def run(quick: bool = False) -> dict[str, float]:
     repeats = 3 if quick else 7
     figures: dict[str, float] = {}
@@ -87,16 +105,11 @@ def run(quick: bool = False) -> dict[str, float]:
                     f"env_step_ratio_{robot}": round(ratio, 4),
                     f"rebuild_ms_{robot}": round(rebuild, 3)}
         print(f"{robot:8} {ours:13.0f} {bare:13.0f} {ratio:6.3f} {rebuild:11.2f}")
-    with Simulator("chain13", camera=False) as sim:
-        rng = np.random.default_rng(2)
-        for g in rng.normal(0, 0.5, (200, sim.body.n_genes)):
-            sim.build(g)
-        before = _rss_mb()
-        n = 1000 if quick else 5000
-        for g in rng.normal(0, 0.5, (n, sim.body.n_genes)):
-            sim.build(g)
-        growth = _rss_mb() - before
-    figures["rebuild_rss_growth_mb"] = round(growth, 2)
-    figures["rebuild_rss_count"] = n
-    print(f"resident memory growth over {n} chain13 rebuilds: {growth:.2f} MB")
+    long = os.environ.get("COEVOLVE_BENCH_LONG", "1") != "0"
+    n = 1000 if quick else REBUILDS if long else 5000
+    growth = rebuild_rss_growth("chain13", n)
+    figures |= {"rebuild_rss_growth_mb": growth[-1], "rebuild_rss_count": n,
+                **{f"rebuild_rss_growth_mb_at_{k}_fifths": g for k, g in enumerate(growth, 1)}}
+    print(f"resident memory growth over {n} chain13 rebuilds (after 200), at each fifth: "
+          + ", ".join(f"{g:.2f}" for g in growth) + " MB")
     return figures

@@ -9,7 +9,7 @@ import pybullet as pb
 import pytest
 
 from coevolve.body import ROBOTS, make_body
-from coevolve.world import SimulationError, Simulator, WorldSettings
+from coevolve.world import SimulationError, Simulator, WorldSettings, episode
 from coevolve.world.episode import motor_torques
 
 SIZES = {"walker": (22, 6), "cheetah": (26, 6), "chain7": (27, 6), "chain13": (45, 12)}
@@ -103,6 +103,48 @@ def test_same_genes_and_seed_give_the_same_trajectory_whatever_ran_before(robot,
     assert np.array_equal(np.array(again.trajectory), np.array(first.trajectory))
     different = sim.episode(genes, random_linear(sim), seed=(7, 2), max_steps=300)
     assert different.ret != first.ret
+
+
+def holding(sim: Simulator, kp: float, kd: float):
+    """A PD controller holding every joint at angle 0: a walker stands for hundreds of steps."""
+    robot, _ = sim.build(sim.body.zeros())
+    target = -robot.mid * robot.inv_half_range  # normalised position of angle 0
+    n = sim.n_actions
+    return lambda obs: kp * (target - obs[8:8 + 2 * n:2]) - kd * obs[9:9 + 2 * n:2]
+
+
+def _sequence(sim: Simulator) -> list[tuple[float, int, np.ndarray]]:
+    """Episodes whose bodies change, repeat and come back, one of them stopped by an error."""
+    rng = np.random.default_rng(4)
+    bodies = [sim.body.zeros(), *rng.normal(0, 0.7, (2, sim.body.n_genes))]
+    limit = 200 if sim.body.robot.startswith("chain") else 1000
+    out = []
+    for k, b in enumerate((1, 1, 0, 2, 1, 0, 0, 2, 2, 1)):
+        if k == 4:  # an episode that raised mid-run leaves its body behind
+            with pytest.raises(SimulationError):
+                sim.episode(bodies[b], lambda _o: np.full(sim.n_actions, np.nan), seed=k)
+        controller = random_linear(sim, k, 0.1 * k) if k % 2 else holding(sim, 1 + k, 0.1 * k)
+        r = sim.episode(bodies[b], controller, seed=(k, 3), max_steps=limit, record=True)
+        out.append((r.ret, r.steps, np.array(r.trajectory)))
+    return out
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("reuses", [3, episode.WORLD_REUSES])
+def test_a_world_emptied_of_its_last_body_is_a_fresh_world_bit_for_bit(robot, reuses,
+                                                                          monkeypatch):
+    """The one reset path removes the last body from its world; every episode on it equals the
+    episode on a world made by resetSimulation (camera or not), to the last bit."""
+    monkeypatch.setattr(episode, "WORLD_REUSES", 1)  # a fresh world for every episode
+    with Simulator(robot) as sim:
+        fresh = _sequence(sim)
+    monkeypatch.setattr(episode, "WORLD_REUSES", reuses)
+    with Simulator(robot, camera=False) as sim:
+        reused = _sequence(sim)
+    for k, ((ret, steps, obs), (ret2, steps2, obs2)) in enumerate(zip(fresh, reused,
+                                                                        strict=True)):
+        assert (ret2, steps2) == (ret, steps), f"episode {k}"
+        assert obs2.tobytes() == obs.tobytes(), f"episode {k}"
 
 
 def test_rewriting_the_body_file_never_loads_a_stale_body(sims):

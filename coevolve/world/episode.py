@@ -1,9 +1,13 @@
 """One episode of one body under one controller: build, observe, act, reward, terminate.
 
-Every episode takes the same path (DESIGN.md §4): reset the whole simulation, apply the world
-parameters, build the plane and the body from its MJCF, disable the default motors, perturb the
-joints. An episode is therefore a pure function of (body genes, controller, episode seed), whichever
-episodes ran before it in the process.
+Every episode takes the same path (DESIGN.md §4): an empty world with the reference's parameters
+and the plane, the body loaded from its MJCF, its default motors disabled, its joints perturbed.
+An episode is therefore a pure function of (body genes, controller, episode seed), whichever
+episodes ran before it in the process. The empty world is made by removing the last episode's body
+from the world it ran in (the plane and parameters untouched): bit for bit the world a
+`resetSimulation` makes (tests/test_world.py), at a fraction of the cost. PyBullet keeps a removed
+body's collision shapes until the next `resetSimulation`, so every WORLD_REUSES bodies the world
+is built from scratch, and memory stays flat.
 
 The step loop makes five pybullet calls (torques, step, joint states, link states, contacts) and
 keeps the rest in plain floats and small numpy arrays, because it runs ~1e8 times per run.
@@ -30,6 +34,7 @@ Seed = int | Sequence[int] | np.random.SeedSequence
 OBS_CLIP = 5.0
 AT_LIMIT = 0.99  # |normalised position| above which a joint counts as at its limit
 RENDERER = "tinyRendererPlugin"  # pybullet's camera renderer, loaded into every client
+WORLD_REUSES = 100  # bodies one world holds in turn (~15-30 kB kept each) before a fresh world
 SHM = "/dev/shm"
 
 
@@ -128,6 +133,9 @@ class Simulator:
         self._path = os.path.join(self._dir, f"{self.body.robot}.xml")
         # N·m per unit action, per actuated joint
         self.torque_scale = np.asarray(self.task.motor_coefs) * self.task.power
+        self._plane = -1  # the world's plane; -1: the world must be made afresh
+        self._loaded = -1  # the body in the world, if any
+        self._uses = 0  # bodies loaded since the world was made
 
     @property
     def n_obs(self) -> int:
@@ -158,11 +166,25 @@ class Simulator:
 
     # ----------------------------------------------------------------------------- building
     def build(self, genes: np.ndarray | Sequence[float]) -> tuple[_Robot, BodyPlan]:
-        """Reset the world and load the body of `genes` (the one reset path of every episode)."""
+        """Empty the world and load the body of `genes` (the one reset path of every episode)."""
         plan = self.body.plan(genes)
-        self.reset_world()
-        plane = self.add_plane()
-        return self.scan(self.load(plan), plane), plan
+        plane = self.empty_world()
+        robot = self.scan(self.load(plan), plane)
+        self._plane, self._loaded = plane, robot.uid  # a body that failed to load or scan
+        return robot, plan  # leaves _plane at -1: the next world is made afresh
+
+    def empty_world(self) -> int:
+        """The world with only its plane (returned): the last body removed, or a fresh world
+        when the last build failed or this world has held WORLD_REUSES bodies."""
+        plane, self._plane = self._plane, -1
+        if plane < 0 or self._uses >= WORLD_REUSES:
+            self.reset_world()
+            plane, self._uses = self.add_plane(), 0
+        elif self._loaded >= 0:
+            pb.removeBody(self._loaded, physicsClientId=self.client)
+        self._loaded = -1
+        self._uses += 1
+        return plane
 
     def reset_world(self) -> None:
         """An empty world with the reference's physics parameters."""
