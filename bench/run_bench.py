@@ -51,8 +51,9 @@ QUICK_RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
 }
 WARMUP = 2  # generations left out at the start (the first also runs its own candidates)
 # the parts of an episode's start, as the Simulator's build steps and the evaluator name them
-SIM_PARTS = ("reset_world", "add_plane", "load", "scan", "perturb")
-PARTS = ("reset_world", "add_plane", "plan", "load", "scan", "perturb", "policy", "transfer")
+SIM_PARTS = ("reset_world", "add_plane", "remove_body", "load", "scan", "perturb")
+PARTS = ("reset_world", "add_plane", "remove_body", "plan", "load", "scan", "perturb", "policy",
+         "transfer")
 
 
 def _settings(robot: str, condition: str, quick: bool = False) -> EvolutionSettings:
@@ -132,7 +133,10 @@ def episode_parts(robot: str, condition: str, episodes: int) -> dict[str, float]
     evaluator = Evaluator(evaluator_spec(s))
     clock = _Clock()
     for name in SIM_PARTS:
-        clock.wrap(evaluator.sim, name)
+        if hasattr(evaluator.sim, name):  # (older code, in before/after comparisons)
+            clock.wrap(evaluator.sim, name)
+        else:
+            clock.seconds[name] = 0.0
     clock.wrap(evaluator.sim.body, "plan")
     policy_class = evaluation.Policy
     clock.wrap(evaluation, "Policy", "policy")

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from coevolve.brain import Network, Normaliser, Policy, n_params
+from coevolve.brain.policy import NOISE_BLOCK
 
 
 @pytest.mark.parametrize(
@@ -150,6 +151,21 @@ def test_action_noise_is_visible_in_output_std() -> None:
     actions = np.array([policy(np.zeros(22)) for _ in range(1000)])
     assert actions.std() == pytest.approx(0.01, rel=0.1)
     assert abs(actions.mean()) < 0.002
+
+
+@pytest.mark.parametrize("max_steps", [1, NOISE_BLOCK, NOISE_BLOCK + 1, 1000])
+def test_noise_drawn_block_by_block_is_the_single_draw_of_all_steps(max_steps) -> None:
+    """Bit for bit the numbers of one `standard_normal((max_steps, n_out))` call, as before the
+    noise was drawn a block at a time; with zero weights the output is the bias plus that noise."""
+    net = Network(4, 3, hidden=5)
+    p = np.zeros(net.n_params)
+    p[5:8] = [0.25, -1.5, 3.0]  # output biases
+    policy = Policy(net, p, np.zeros(4), np.ones(4), noise_seed=(9, 2), max_steps=max_steps)
+    noise = np.random.Generator(np.random.PCG64(np.random.SeedSequence((9, 2)))).standard_normal(
+        (max_steps, 3))
+    expected = p[5:8] + 0.01 * noise
+    got = np.array([policy(np.ones(4)) for _ in range(max_steps)])
+    assert got.tobytes() == expected.tobytes()
 
 
 def test_running_past_max_steps_fails_loudly() -> None:

@@ -1,9 +1,12 @@
 """The per-episode controller the simulator calls once per control step.
 
 One :class:`Policy` lives for exactly one episode. Everything random about it (the action noise) is
-drawn in one call at construction from its own seed, so an episode is a pure function of
+drawn from its own seed, as one stream of ``max_steps`` rows, so an episode is a pure function of
 (parameters, normalisation statistics, noise seed, world seed), whichever worker runs it, and the
-per-step cost is a handful of small in-place numpy calls (this runs ~1e8 times per run).
+per-step cost is a handful of small in-place numpy calls (this runs ~1e8 times per run). The rows
+are drawn NOISE_BLOCK at a time as the episode needs them: the same numbers as one draw of all
+``max_steps`` (the generator's stream does not depend on how it is cut), without drawing 1000 rows
+for an episode that falls after 30 steps.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ OBS_CLIP = 5.0
 
 MAX_STEPS = 1000
 """Episode length limit of the reference; the action noise is drawn for this many steps."""
+
+NOISE_BLOCK = 64
+"""Steps of action noise drawn at a time (most early-evolution episodes end within one block)."""
 
 SeedLike = int | Sequence[int] | np.random.SeedSequence
 
@@ -52,6 +58,10 @@ class Policy:
         "_mean",
         "_std",
         "_bias_noise",
+        "_b_o",
+        "_noise_std",
+        "_noise",
+        "_drawn",
         "_obs",
         "_x",
         "_h",
@@ -101,9 +111,11 @@ class Policy:
         seq = noise_seed
         if not isinstance(seq, np.random.SeedSequence):
             seq = np.random.SeedSequence(seq)
-        noise = np.random.Generator(np.random.PCG64(seq)).standard_normal((max_steps, o))
-        # Output bias and this step's noise are added in one go: one numpy call less per step.
-        self._bias_noise = weights.b_o + action_noise_std * noise
+        self._noise = np.random.Generator(np.random.PCG64(seq))
+        # Output bias and each step's noise are added in one go: one numpy call less per step.
+        self._bias_noise = np.empty((max_steps, o))
+        self._b_o, self._noise_std = weights.b_o, action_noise_std
+        self._drawn = 0  # steps whose row of _bias_noise is filled
 
         self.network = network
         self.max_steps = int(max_steps)
@@ -121,13 +133,22 @@ class Policy:
         self._lo = np.full(n, -OBS_CLIP)
         self._t = 0
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        t = self._t
+    def _draw(self, t: int) -> None:
+        """Fill the rows of the next block of steps (from step `t`, the first unfilled one)."""
         if t >= self.max_steps:
             raise RuntimeError(
                 f"policy called for step {t + 1} but its action noise was drawn for "
                 f"max_steps = {self.max_steps}; build the Policy with a larger max_steps"
             )
+        end = min(t + NOISE_BLOCK, self.max_steps)
+        noise = self._noise.standard_normal((end - t, self.network.n_out))
+        self._bias_noise[t:end] = self._b_o + self._noise_std * noise
+        self._drawn = end
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        t = self._t
+        if t >= self._drawn:
+            self._draw(t)
         if obs.shape != self._obs_shape:
             raise ValueError(f"observation has shape {obs.shape}, expected {self._obs_shape}")
         o = self._obs

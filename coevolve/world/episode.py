@@ -181,10 +181,14 @@ class Simulator:
             self.reset_world()
             plane, self._uses = self.add_plane(), 0
         elif self._loaded >= 0:
-            pb.removeBody(self._loaded, physicsClientId=self.client)
+            self.remove_body(self._loaded)
         self._loaded = -1
         self._uses += 1
         return plane
+
+    def remove_body(self, uid: int) -> None:
+        """Take a body out of the world (its contacts with the plane go with it)."""
+        pb.removeBody(uid, physicsClientId=self.client)
 
     def reset_world(self) -> None:
         """An empty world with the reference's physics parameters."""
