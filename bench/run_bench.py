@@ -51,9 +51,9 @@ QUICK_RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
 }
 WARMUP = 2  # generations left out at the start (the first also runs its own candidates)
 # the parts of an episode's start, as the Simulator's build steps and the evaluator name them
-SIM_PARTS = ("reset_world", "add_plane", "remove_body", "load", "scan", "perturb")
-PARTS = ("reset_world", "add_plane", "remove_body", "plan", "load", "scan", "perturb", "policy",
-         "transfer")
+SIM_PARTS = ("reset_world", "add_plane", "remove_body", "restart", "load", "scan", "perturb")
+PARTS = ("reset_world", "add_plane", "remove_body", "restart", "plan", "load", "scan", "perturb",
+         "policy", "transfer")
 
 
 def _settings(robot: str, condition: str, quick: bool = False) -> EvolutionSettings:

@@ -133,8 +133,9 @@ def _sequence(sim: Simulator) -> list[tuple[float, int, np.ndarray]]:
 @pytest.mark.parametrize("reuses", [3, episode.WORLD_REUSES])
 def test_a_world_emptied_of_its_last_body_is_a_fresh_world_bit_for_bit(robot, reuses,
                                                                           monkeypatch):
-    """The one reset path removes the last body from its world; every episode on it equals the
-    episode on a world made by resetSimulation (camera or not), to the last bit."""
+    """The one reset path removes the last body from its world, or restarts it when the genes
+    repeat; every episode on it equals the episode on a world made by resetSimulation with a
+    body just loaded (camera or not), to the last bit."""
     monkeypatch.setattr(episode, "WORLD_REUSES", 1)  # a fresh world for every episode
     with Simulator(robot) as sim:
         fresh = _sequence(sim)
@@ -145,6 +146,31 @@ def test_a_world_emptied_of_its_last_body_is_a_fresh_world_bit_for_bit(robot, re
                                                                         strict=True)):
         assert (ret2, steps2) == (ret, steps), f"episode {k}"
         assert obs2.tobytes() == obs.tobytes(), f"episode {k}"
+
+
+def _world_state(sim: Simulator, robot) -> tuple:
+    c, uid = sim.client, robot.uid
+    joints = pb.getJointStates(uid, range(pb.getNumJoints(uid, physicsClientId=c)),
+                               physicsClientId=c)
+    links = pb.getLinkStates(uid, robot.links, computeLinkVelocity=1, computeForwardKinematics=1,
+                             physicsClientId=c)
+    return joints, links, pb.getContactPoints(physicsClientId=c)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_a_kept_body_restarts_exactly_as_a_new_one(robot):
+    """After an episode that ends on the ground, building the same genes again keeps the body
+    and gives the state of a body just loaded into a fresh world: joints, links, no contacts."""
+    genes = np.random.default_rng(8).normal(0, 0.7, make_body(robot).n_genes)
+    with Simulator(robot) as fresh:
+        expected = _world_state(fresh, fresh.build(genes)[0])
+    with Simulator(robot, camera=False) as sim:
+        first, _ = sim.build(genes)
+        sim.run(sim.reset(genes, seed=2), holding(sim, 2.0, 0.2), max_steps=150)
+        assert pb.getContactPoints(physicsClientId=sim.client)  # it lies or stands on the plane
+        again, _ = sim.build(genes)
+        assert again.uid == first.uid  # kept, not loaded again
+        assert repr(_world_state(sim, again)) == repr(expected)  # repr: -0.0 too
 
 
 def test_rewriting_the_body_file_never_loads_a_stale_body(sims):

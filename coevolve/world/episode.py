@@ -7,7 +7,9 @@ episodes ran before it in the process. The empty world is made by removing the l
 from the world it ran in (the plane and parameters untouched): bit for bit the world a
 `resetSimulation` makes (tests/test_world.py), at a fraction of the cost. PyBullet keeps a removed
 body's collision shapes until the next `resetSimulation`, so every WORLD_REUSES bodies the world
-is built from scratch, and memory stays flat.
+is built from scratch, and memory stays flat. When an episode has the genes of the body already in
+the world (every episode of a fixed or pre-evolved run, the post-evaluations), that body is not
+loaded again but restarted, again bit for bit as a body just loaded.
 
 The step loop makes five pybullet calls (torques, step, joint states, link states, contacts) and
 keeps the rest in plain floats and small numpy arrays, because it runs ~1e8 times per run.
@@ -35,6 +37,7 @@ OBS_CLIP = 5.0
 AT_LIMIT = 0.99  # |normalised position| above which a joint counts as at its limit
 RENDERER = "tinyRendererPlugin"  # pybullet's camera renderer, loaded into every client
 WORLD_REUSES = 100  # bodies one world holds in turn (~15-30 kB kept each) before a fresh world
+LIFT_JOINT, LIFT = "ignorez", 1000.0  # the root's vertical slide; metres up, far from any contact
 SHM = "/dev/shm"
 
 
@@ -63,6 +66,18 @@ class _Robot:
     mid: np.ndarray
     inv_half_range: np.ndarray  # 0 where the range has zero width (locked joint)
     locked: np.ndarray
+    moving: list[int]  # every joint with a degree of freedom (the root's included)
+    rest: list[list[float]]  # their positions at load (pybullet puts them at rest)
+    lifted: list[list[float]]  # the same, with the root raised out of reach of the plane
+
+
+@dataclass(frozen=True)
+class _Built:
+    """The body in the world and the genes it was built from (bytes of the float vector)."""
+
+    genes: bytes
+    robot: _Robot
+    plan: BodyPlan
 
 
 def motor_torques(actions: list[float], scale: list[float], joint_pos: list[float],
@@ -133,8 +148,7 @@ class Simulator:
         self._path = os.path.join(self._dir, f"{self.body.robot}.xml")
         # N·m per unit action, per actuated joint
         self.torque_scale = np.asarray(self.task.motor_coefs) * self.task.power
-        self._plane = -1  # the world's plane; -1: the world must be made afresh
-        self._loaded = -1  # the body in the world, if any
+        self._built: _Built | None = None  # the body in the world; None: make the world afresh
         self._uses = 0  # bodies loaded since the world was made
 
     @property
@@ -166,25 +180,43 @@ class Simulator:
 
     # ----------------------------------------------------------------------------- building
     def build(self, genes: np.ndarray | Sequence[float]) -> tuple[_Robot, BodyPlan]:
-        """Empty the world and load the body of `genes` (the one reset path of every episode)."""
-        plan = self.body.plan(genes)
-        plane = self.empty_world()
-        robot = self.scan(self.load(plan), plane)
-        self._plane, self._loaded = plane, robot.uid  # a body that failed to load or scan
-        return robot, plan  # leaves _plane at -1: the next world is made afresh
+        """The body of `genes` in a world of its own, as it is right after loading (the one
+        reset path of every episode): the body already in the world, restarted, when it has
+        these genes (fixed and pre-evolved bodies, post-evaluations), else a new one."""
+        key = np.asarray(genes, dtype=float).tobytes()
+        built, self._built = self._built, None  # a build that fails leaves nothing to reuse
+        if built is not None and built.genes == key:
+            self.restart(built.robot)
+        else:
+            plan = self.body.plan(genes)
+            plane = self.empty_world(built)
+            built = _Built(key, self.scan(self.load(plan), plane), plan)
+        self._built = built
+        return built.robot, built.plan
 
-    def empty_world(self) -> int:
-        """The world with only its plane (returned): the last body removed, or a fresh world
-        when the last build failed or this world has held WORLD_REUSES bodies."""
-        plane, self._plane = self._plane, -1
-        if plane < 0 or self._uses >= WORLD_REUSES:
+    def empty_world(self, last: _Built | None) -> int:
+        """The world with only its plane (returned): the `last` body removed from it, or a fresh
+        world when there is none (a first build, or the last one failed) or this world has held
+        WORLD_REUSES bodies."""
+        if last is None or self._uses >= WORLD_REUSES:
             self.reset_world()
             plane, self._uses = self.add_plane(), 0
-        elif self._loaded >= 0:
-            self.remove_body(self._loaded)
-        self._loaded = -1
+        else:
+            self.remove_body(last.robot.uid)
+            plane = last.robot.plane
         self._uses += 1
         return plane
+
+    def restart(self, robot: _Robot) -> None:
+        """The body in the world back to its state at load, bit for bit (tests/test_world.py):
+        raised out of reach, so that collision detection drops the contact points its last
+        episode left (a new body has none; a kept one would warm-start its first contact),
+        then every joint back where loading put it, at rest."""
+        c, uid, moving = self.client, robot.uid, robot.moving
+        still = [[0.0]] * len(moving)
+        pb.resetJointStatesMultiDof(uid, moving, robot.lifted, still, physicsClientId=c)
+        pb.performCollisionDetection(physicsClientId=c)
+        pb.resetJointStatesMultiDof(uid, moving, robot.rest, still, physicsClientId=c)
 
     def remove_body(self, uid: int) -> None:
         """Take a body out of the world (its contacts with the plane go with it)."""
@@ -226,12 +258,14 @@ class Simulator:
         n = pb.getNumJoints(uid, physicsClientId=c)
         infos = [pb.getJointInfo(uid, j, physicsClientId=c) for j in range(n)]
         link_of = {info[12].decode(): j for j, info in enumerate(infos)}
-        active = [j for j, info in enumerate(infos)
-                  if not info[1].decode().startswith(("jointfix", "ignore"))]
+        joints = [info[1].decode() for info in infos]
+        active = [j for j, name in enumerate(joints) if not name.startswith(("jointfix", "ignore"))]
         if len(active) != self.task.n_actions:
             raise SimulationError(
                 f"{self.body.robot}: body has {len(active)} actuated joints, "
                 f"the task expects {self.task.n_actions}")
+        if LIFT_JOINT not in joints:
+            raise SimulationError(f"{self.body.robot}: body has no root joint {LIFT_JOINT!r}")
         lo = np.array([infos[j][8] for j in active])
         hi = np.array([infos[j][9] for j in active])
         width = hi - lo
@@ -242,11 +276,16 @@ class Simulator:
             targetVelocities=[0.0] * n, positionGains=[0.1] * n, velocityGains=[0.1] * n,
             forces=[0.0] * n, physicsClientId=c)
         links = list(range(n))
+        moving = [j for j, info in enumerate(infos) if info[2] != pb.JOINT_FIXED]
+        rest = [[state[0]] for state in pb.getJointStates(uid, moving, physicsClientId=c)]
+        lifted = [[q + LIFT] if joints[j] == LIFT_JOINT else [q]
+                  for j, (q,) in zip(moving, rest, strict=True)]
         return _Robot(
             uid=uid, plane=plane, active=active, links=links, torso=link_of["torso"],
             contact=[link_of[name] for name in self.task.contact_links],
             fall=frozenset(link_of[name] for name in self.task.fall_links),
-            mid=(lo + hi) / 2.0, inv_half_range=inv_half, locked=locked)
+            mid=(lo + hi) / 2.0, inv_half_range=inv_half, locked=locked, moving=moving,
+            rest=rest, lifted=lifted)
 
     # ------------------------------------------------------------------------------ episode
     def reset(self, genes: np.ndarray | Sequence[float], seed: Seed) -> Start:
