@@ -3,13 +3,14 @@
 A run early in evolution (and all of a reduced-scale study) has episodes of ~20–100 steps, so what
 each episode pays once (a fresh world, the ground, the body's MJCF, finding its joints, the joint
 perturbation, the policy's set-up, the messages to and from a worker) weighs as much as the
-physics. Figures (medians over repeats; each repeat measures the bare loop, then runs both
-conditions, so a slow phase of the shared machine falls on all alike):
+physics. Figures (medians over 5 repeats):
 
 * ``run_efficiency_<robot>_<condition>``: env steps/s of a real run (`Evolution` writing a run
   directory, 1 worker, seed 0, generations after the first two and before the last, i.e. at a
   steady generation rate) ÷ the bare-loop steps/s of the same robot (world_bench's bare loop:
-  torque call and `stepSimulation` only). ``run_efficiency_<robot>`` is the lower condition.
+  torque call and `stepSimulation` only), run for 1,000 steps after each generation, so that a
+  slow phase of the shared machine falls on both alike. ``run_efficiency_<robot>`` is the lower
+  condition.
   Seconds are CPU seconds of this process (a 1-worker run is one single-threaded process), so
   colleagues' jobs on the shared cores do not count; on a quiet machine they are wall seconds.
   Walker runs as a researcher runs it (20 pairs); chain7 with 5 pairs (its 1000-step episodes make
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from bench.evolution_bench import evolve, settings_for
-from bench.world_bench import CLOCK, loop_speeds
+from bench.world_bench import CLOCK, loop_seconds
 from coevolve.evolution import evaluation
 from coevolve.evolution.engine import Evolution, EvolutionSettings, evaluator_spec
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator
@@ -50,6 +51,7 @@ QUICK_RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
     "chain7": (24_001, ("es.pairs=2",)),
 }
 WARMUP = 2  # generations left out at the start (the first also runs its own candidates)
+BARE_SLICE = 1000  # bare-loop steps after each generation
 # the parts of an episode's start, as the Simulator's build steps and the evaluator name them
 SIM_PARTS = ("reset_world", "add_plane", "remove_body", "restart", "load", "scan", "perturb")
 PARTS = ("reset_world", "add_plane", "remove_body", "restart", "plan", "load", "scan", "perturb",
@@ -61,33 +63,38 @@ def _settings(robot: str, condition: str, quick: bool = False) -> EvolutionSetti
     return settings_for(robot, condition, 1, steps, ("seed=0", *extra), final_episodes=1)
 
 
-def steady_rate(settings: EvolutionSettings) -> float:
-    """Env steps per CPU second of a run over its steady generations (not the first WARMUP, not
-    the last)."""
+def efficiency(settings: EvolutionSettings) -> tuple[float, float]:
+    """(env steps per CPU second of a run over its steady generations, those of the bare loop)
+    with a slice of the bare loop (BARE_SLICE steps) after every generation, so that both see
+    the same phases of the machine. Steady: not the first WARMUP generations, not the last."""
     seconds: list[float] = []
+    bare: list[tuple[int, float]] = []
+    sim = Simulator(settings.robot, camera=False)
+    rng = np.random.default_rng(0)
 
-    def clock_generations(evo: Evolution) -> None:
+    def interleave(evo: Evolution) -> None:
         inner = evo._generation
 
         def timed(*args: Any) -> Any:
             t0 = CLOCK()
             out = inner(*args)
             seconds.append(CLOCK() - t0)
+            steps, _, t_bare = loop_seconds(sim, BARE_SLICE, rng, len(seconds))
+            bare.append((steps, t_bare))
             return out
 
         evo._generation = timed  # type: ignore[method-assign]
 
-    _, rows, _ = evolve(settings, clock_generations)
+    try:
+        _, rows, _ = evolve(settings, interleave)
+    finally:
+        sim.close()
     steps = np.diff([0, *(int(r["steps"]) for r in rows)])
     keep = slice(WARMUP, len(rows) - 1)
     if len(steps[keep]) < 1:
         raise RuntimeError(f"{settings.robot}: only {len(rows)} generations; raise the budget")
-    return float(steps[keep].sum() / sum(seconds[keep]))
-
-
-def _bare(robot: str, repeats: int) -> float:
-    with Simulator(robot, camera=False) as sim:
-        return loop_speeds(sim, repeats)[1]
+    bare_steps, bare_seconds = (sum(x) for x in zip(*bare[keep], strict=True))
+    return float(steps[keep].sum() / sum(seconds[keep])), bare_steps / bare_seconds
 
 
 # ------------------------------------------------------------------------------ episode parts
@@ -163,10 +170,9 @@ def run(quick: bool = False) -> dict[str, float]:
     bares: dict[str, list[float]] = {}
     for _ in range(repeats):
         for robot in ROBOTS:
-            bare = _bare(robot, 3)
-            bares.setdefault(robot, []).append(bare)
             for condition in CONDITIONS:
-                rate = steady_rate(_settings(robot, condition, quick))
+                rate, bare = efficiency(_settings(robot, condition, quick))
+                bares.setdefault(robot, []).append(bare)
                 rates.setdefault((robot, condition), []).append(rate)
                 ratios.setdefault((robot, condition), []).append(rate / bare)
     figures: dict[str, float] = {}

@@ -30,34 +30,42 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-def loop_speeds(sim: Simulator, repeats: int) -> tuple[float, float, float]:
-    """Median over repeats of (our steps/s, bare steps/s) over the same episodes."""
-    rng = np.random.default_rng(0)
+def loop_seconds(sim: Simulator, steps: int, rng: np.random.Generator, tag: int = 0,
+                 ) -> tuple[int, float, float]:
+    """(steps, our CPU s, bare CPU s) over episodes of random actions until `steps` are done:
+    each episode runs in our loop, then its torques again, from the same start, in the bare
+    loop (the torque call and `stepSimulation` only)."""
     genes = sim.body.zeros()
+    t_ours = t_bare = 0.0
+    done = episode = 0
+    while done < steps:
+        seed = (tag, episode)
+        actions = rng.uniform(-1, 1, (sim.settings.max_steps, sim.n_actions))
+        feed = iter(actions)
+        start = sim.reset(genes, seed)
+        t0 = CLOCK()
+        result = sim.run(start, lambda _obs, feed=feed: next(feed))
+        t_ours += CLOCK() - t0
+        torques = (np.clip(actions[: result.steps], -1, 1) * sim.torque_scale).tolist()
+        start = sim.reset(genes, seed)
+        uid, active, c = start.robot.uid, start.robot.active, sim.client
+        t0 = CLOCK()
+        for torque in torques:
+            pb.setJointMotorControlArray(uid, active, pb.TORQUE_CONTROL, forces=torque,
+                                         physicsClientId=c)
+            pb.stepSimulation(physicsClientId=c)
+        t_bare += CLOCK() - t0
+        done += result.steps
+        episode += 1
+    return done, t_ours, t_bare
+
+
+def loop_speeds(sim: Simulator, repeats: int) -> tuple[float, float, float]:
+    """Median over repeats of (our steps/s, bare steps/s, their ratio) over the same episodes."""
+    rng = np.random.default_rng(0)
     ours, bare = [], []
     for rep in range(repeats):
-        t_ours = t_bare = 0.0
-        steps = 0
-        episode = 0
-        while steps < STEPS_PER_REPEAT:
-            seed = (rep, episode)
-            actions = rng.uniform(-1, 1, (sim.settings.max_steps, sim.n_actions))
-            feed = iter(actions)
-            start = sim.reset(genes, seed)
-            t0 = CLOCK()
-            result = sim.run(start, lambda _obs, feed=feed: next(feed))
-            t_ours += CLOCK() - t0
-            torques = (np.clip(actions[: result.steps], -1, 1) * sim.torque_scale).tolist()
-            start = sim.reset(genes, seed)
-            uid, active, c = start.robot.uid, start.robot.active, sim.client
-            t0 = CLOCK()
-            for torque in torques:
-                pb.setJointMotorControlArray(uid, active, pb.TORQUE_CONTROL, forces=torque,
-                                             physicsClientId=c)
-                pb.stepSimulation(physicsClientId=c)
-            t_bare += CLOCK() - t0
-            steps += result.steps
-            episode += 1
+        steps, t_ours, t_bare = loop_seconds(sim, STEPS_PER_REPEAT, rng, rep)
         ours.append(steps / t_ours)
         bare.append(steps / t_bare)
     o, b = statistics.median(ours), statistics.median(bare)
