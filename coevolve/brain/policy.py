@@ -31,6 +31,7 @@ NOISE_BLOCK = 64
 """Steps of action noise drawn at a time (most early-evolution episodes end within one block)."""
 
 SeedLike = int | Sequence[int] | np.random.SeedSequence
+_FLOAT64 = np.dtype(np.float64)
 
 
 def _check_finite(name: str, array: np.ndarray) -> None:
@@ -151,8 +152,11 @@ class Policy:
             self._draw(t)
         if obs.shape != self._obs_shape:
             raise ValueError(f"observation has shape {obs.shape}, expected {self._obs_shape}")
-        o = self._obs
-        o[...] = obs  # float32 from the simulator -> float64
+        if obs.dtype is _FLOAT64:  # read in place (it is never written to)
+            o = obs
+        else:  # e.g. float32: computed in float64 all the same
+            o = self._obs
+            o[...] = obs
         if not math.isfinite(np.dot(o, o)):  # one cheap test catches any NaN or inf
             _check_finite(f"observation at step {t}", o)
         if self.collect:  # raw observation, before normalisation and clipping
