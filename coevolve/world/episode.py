@@ -299,8 +299,8 @@ class Simulator:
         rng = np.random.default_rng(seed if not isinstance(seed, Sequence) else list(seed))
         q0 = rng.uniform(-self.settings.joint_perturbation, self.settings.joint_perturbation,
                          len(robot.active))
-        for j, q in zip(robot.active, q0.tolist(), strict=True):
-            pb.resetJointState(robot.uid, j, q, 0.0, physicsClientId=self.client)
+        pb.resetJointStatesMultiDof(robot.uid, robot.active, [[q] for q in q0.tolist()],
+                                    [[0.0]] * len(robot.active), physicsClientId=self.client)
 
     def episode(self, genes: np.ndarray | Sequence[float], controller: Controller, seed: Seed,
                 max_steps: int | None = None, record: bool = False) -> EpisodeResult:
