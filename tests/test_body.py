@@ -11,6 +11,7 @@ import pybullet_data
 import pytest
 
 from coevolve.body import ROBOTS, make_body
+from coevolve.body.mjcf import fmt
 from coevolve.world.tasks import TASKS
 
 GENE_COUNTS = {"walker": 14, "cheetah": 34, "chain7": 32, "chain13": 62}
@@ -200,3 +201,12 @@ def test_gene_table_command_prints_every_gene_and_rejects_bad_genes(capsys):
     assert out.count("\n") == 2 + 34 and "| 33 | ffoot_radius |" in out
     assert main(["walker", "--genes", "1,2"]) == 2
     assert "walker: expected 14 body genes" in capsys.readouterr().err
+
+
+def test_numbers_are_written_as_the_released_generator_writes_each_one():
+    """6 decimals each, and a number that rounds to zero from below is written 0.000000."""
+    rng = np.random.default_rng(3)
+    tricky = [-0.0, 0.0, -4e-7, -5e-7, -6e-7, 5e-7, -10.0, -100.0000004, 1e6, -2.5e-6]
+    for xs in [tricky, *rng.normal(0, 1, (200, 3)).tolist(), *(rng.normal(0, 1e-6, 7).tolist()
+                                                              for _ in range(200))]:
+        assert fmt(*xs) == " ".join(f"{x:.6f}".replace("-0.000000", "0.000000") for x in xs)

@@ -6,8 +6,12 @@ Point = tuple[float, float]  # (x, z); every body lies in the x-z plane
 
 
 def fmt(*xs: float) -> str:
-    """Numbers as the released generator writes them (6 decimals, no '-0.000000')."""
-    return " ".join(f"{x:.6f}".replace("-0.000000", "0.000000") for x in xs)
+    """Numbers as the released generator writes them (6 decimals, no '-0.000000').
+
+    One %-format of all of them and one replace: a number written with 6 decimals contains
+    '-0.000000' only when it is that whole number, so this is the per-number rule, 3x faster.
+    """
+    return (" ".join(["%.6f"] * len(xs)) % xs).replace("-0.000000", "0.000000")
 
 
 def xyz(p: Point) -> str:
