@@ -72,6 +72,20 @@ class _Robot:
 
 
 @dataclass(frozen=True)
+class _Layout:
+    """Where a robot's joints and links are (the same for all its bodies)."""
+
+    n: int  # joints, one per link
+    active: list[int]
+    links: list[int]
+    torso: int
+    contact: list[int]
+    fall: frozenset[int]
+    moving: list[int]
+    lift: int  # the root's vertical slide
+
+
+@dataclass(frozen=True)
 class _Built:
     """The body in the world and the genes it was built from (bytes of the float vector)."""
 
@@ -150,6 +164,7 @@ class Simulator:
         self.torque_scale = np.asarray(self.task.motor_coefs) * self.task.power
         self._built: _Built | None = None  # the body in the world; None: make the world afresh
         self._uses = 0  # bodies loaded since the world was made
+        self._layout: _Layout | None = None  # read from the first body loaded
 
     @property
     def n_obs(self) -> int:
@@ -253,9 +268,35 @@ class Simulator:
                 from err
 
     def scan(self, uid: int, plane: int) -> _Robot:
-        """Find the loaded body's joints and links by name, and turn its default motors off."""
+        """Find the loaded body's joints and links by name, and turn its default motors off.
+
+        The names and their order are the same for every body of a robot (genes change numbers,
+        not the skeleton), so they are read once; each body's joint limits are read anew."""
         c = self.client
         n = pb.getNumJoints(uid, physicsClientId=c)
+        if self._layout is None or self._layout.n != n:
+            self._layout = self._read_layout(uid, n)
+        lay = self._layout
+        limits = [pb.getJointInfo(uid, j, physicsClientId=c)[8:10] for j in lay.active]
+        lo = np.array([limit[0] for limit in limits])
+        hi = np.array([limit[1] for limit in limits])
+        width = hi - lo
+        locked = width <= 1e-9
+        inv_half = np.where(locked, 0.0, 2.0 / np.where(locked, 1.0, width))
+        pb.setJointMotorControlArray(
+            uid, lay.links, pb.POSITION_CONTROL, targetPositions=[0.0] * n,
+            targetVelocities=[0.0] * n, positionGains=[0.1] * n, velocityGains=[0.1] * n,
+            forces=[0.0] * n, physicsClientId=c)
+        rest = [[state[0]] for state in pb.getJointStates(uid, lay.moving, physicsClientId=c)]
+        lifted = [[q + LIFT] if j == lay.lift else [q]
+                  for j, (q,) in zip(lay.moving, rest, strict=True)]
+        return _Robot(
+            uid=uid, plane=plane, active=lay.active, links=lay.links, torso=lay.torso,
+            contact=lay.contact, fall=lay.fall, mid=(lo + hi) / 2.0, inv_half_range=inv_half,
+            locked=locked, moving=lay.moving, rest=rest, lifted=lifted)
+
+    def _read_layout(self, uid: int, n: int) -> _Layout:
+        c = self.client
         infos = [pb.getJointInfo(uid, j, physicsClientId=c) for j in range(n)]
         link_of = {info[12].decode(): j for j, info in enumerate(infos)}
         joints = [info[1].decode() for info in infos]
@@ -266,26 +307,12 @@ class Simulator:
                 f"the task expects {self.task.n_actions}")
         if LIFT_JOINT not in joints:
             raise SimulationError(f"{self.body.robot}: body has no root joint {LIFT_JOINT!r}")
-        lo = np.array([infos[j][8] for j in active])
-        hi = np.array([infos[j][9] for j in active])
-        width = hi - lo
-        locked = width <= 1e-9
-        inv_half = np.where(locked, 0.0, 2.0 / np.where(locked, 1.0, width))
-        pb.setJointMotorControlArray(
-            uid, list(range(n)), pb.POSITION_CONTROL, targetPositions=[0.0] * n,
-            targetVelocities=[0.0] * n, positionGains=[0.1] * n, velocityGains=[0.1] * n,
-            forces=[0.0] * n, physicsClientId=c)
-        links = list(range(n))
-        moving = [j for j, info in enumerate(infos) if info[2] != pb.JOINT_FIXED]
-        rest = [[state[0]] for state in pb.getJointStates(uid, moving, physicsClientId=c)]
-        lifted = [[q + LIFT] if joints[j] == LIFT_JOINT else [q]
-                  for j, (q,) in zip(moving, rest, strict=True)]
-        return _Robot(
-            uid=uid, plane=plane, active=active, links=links, torso=link_of["torso"],
+        return _Layout(
+            n=n, active=active, links=list(range(n)), torso=link_of["torso"],
             contact=[link_of[name] for name in self.task.contact_links],
             fall=frozenset(link_of[name] for name in self.task.fall_links),
-            mid=(lo + hi) / 2.0, inv_half_range=inv_half, locked=locked, moving=moving,
-            rest=rest, lifted=lifted)
+            moving=[j for j, info in enumerate(infos) if info[2] != pb.JOINT_FIXED],
+            lift=joints.index(LIFT_JOINT))
 
     # ------------------------------------------------------------------------------ episode
     def reset(self, genes: np.ndarray | Sequence[float], seed: Seed) -> Start:
