@@ -2,7 +2,8 @@
 
 Both loops start from the same built and perturbed body and apply the same torque sequence; the
 bare loop makes only the torque call and `stepSimulation`. Body rebuild time and the memory growth
-over 100,000 rebuilds (chain13, the most links) are measured too. Times are CPU seconds of this
+over 100,000 rebuilds and 100,000 restarts of the same body (chain13, the most links) are
+measured too. Times are CPU seconds of this
 (single-threaded) process, so other processes on the shared cores slow neither loop down on
 paper; on a quiet machine they equal wall seconds.
 """
@@ -84,17 +85,18 @@ def _rebuild_ms(sim: Simulator, n: int, repeats: int) -> float:
     return statistics.median(times)
 
 
-def rebuild_rss_growth(robot: str, n: int) -> list[float]:
-    """Resident memory growth (MB) after each fifth of `n` rebuilds of random bodies, on the
-    path evolution's workers take, counted from after 200 warm-up rebuilds."""
+def rebuild_rss_growth(robot: str, n: int, bodies: int = 1000) -> list[float]:
+    """Resident memory growth (MB) after each fifth of `n` builds cycling through `bodies`
+    random bodies (1: the same body every time, restarted), on the path evolution's workers
+    take, counted from after 200 warm-up builds."""
     with Simulator(robot, camera=False) as sim:
         rng = np.random.default_rng(2)
-        genes = rng.normal(0, 0.5, (1000, sim.body.n_genes))
-        for g in genes[:200]:
-            sim.build(g)
+        genes = rng.normal(0, 0.5, (bodies, sim.body.n_genes))
+        for i in range(200):
+            sim.build(genes[i % bodies])
         before, growth = _rss_mb(), []
         for i in range(n):
-            sim.build(genes[i % len(genes)])
+            sim.build(genes[i % bodies])
             if (i + 1) % (n // 5) == 0:
                 growth.append(round(_rss_mb() - before, 2))
     return growth
@@ -115,9 +117,10 @@ def run(quick: bool = False) -> dict[str, float]:
         print(f"{robot:8} {ours:13.0f} {bare:13.0f} {ratio:6.3f} {rebuild:11.2f}")
     long = os.environ.get("COEVOLVE_BENCH_LONG", "1") != "0"
     n = 1000 if quick else REBUILDS if long else 5000
-    growth = rebuild_rss_growth("chain13", n)
-    figures |= {"rebuild_rss_growth_mb": growth[-1], "rebuild_rss_count": n,
-                **{f"rebuild_rss_growth_mb_at_{k}_fifths": g for k, g in enumerate(growth, 1)}}
-    print(f"resident memory growth over {n} chain13 rebuilds (after 200), at each fifth: "
-          + ", ".join(f"{g:.2f}" for g in growth) + " MB")
+    for kind, bodies in (("rebuild", 1000), ("restart", 1)):
+        growth = rebuild_rss_growth("chain13", n, bodies)
+        figures |= {f"{kind}_rss_growth_mb": growth[-1], f"{kind}_rss_count": n,
+                    **{f"{kind}_rss_growth_mb_at_{k}_fifths": g for k, g in enumerate(growth, 1)}}
+        print(f"resident memory growth over {n} chain13 {kind}s (after 200), at each fifth: "
+              + ", ".join(f"{g:.2f}" for g in growth) + " MB")
     return figures
