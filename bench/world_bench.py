@@ -3,9 +3,8 @@
 Both loops start from the same built and perturbed body and apply the same torque sequence; the
 bare loop makes only the torque call and `stepSimulation`. Body rebuild time and the memory growth
 over 100,000 rebuilds and 100,000 restarts of the same body (chain13, the most links) are
-measured too. Times are CPU seconds of this
-(single-threaded) process, so other processes on the shared cores slow neither loop down on
-paper; on a quiet machine they equal wall seconds.
+measured too. Times are CPU seconds of this (single-threaded) process, so other processes on the
+shared cores slow neither loop down on paper; on a quiet machine they equal wall seconds.
 """
 
 from __future__ import annotations
