@@ -296,6 +296,8 @@ class Simulator:
             locked=locked, moving=lay.moving, rest=rest, lifted=lifted)
 
     def _read_layout(self, uid: int, n: int) -> _Layout:
+        """Every joint's name and type, once: which are actuated, where torso, contact and fall
+        links are, or one clear error for a body the task cannot run."""
         c = self.client
         infos = [pb.getJointInfo(uid, j, physicsClientId=c) for j in range(n)]
         link_of = {info[12].decode(): j for j, info in enumerate(infos)}
