@@ -1,9 +1,15 @@
 """One episode of one body under one controller: build, observe, act, reward, terminate.
 
-Every episode takes the same path (DESIGN.md §4): reset the whole simulation, apply the world
-parameters, build the plane and the body from its MJCF, disable the default motors, perturb the
-joints. An episode is therefore a pure function of (body genes, controller, episode seed), whichever
-episodes ran before it in the process.
+Every episode takes the same path (DESIGN.md §4): an empty world with the reference's parameters
+and the plane, the body loaded from its MJCF, its default motors disabled, its joints perturbed.
+An episode is therefore a pure function of (body genes, controller, episode seed), whichever
+episodes ran before it in the process. The empty world is made by removing the last episode's body
+from the world it ran in (the plane and parameters untouched): bit for bit the world a
+`resetSimulation` makes (tests/test_world.py), at a fraction of the cost. PyBullet keeps a removed
+body's collision shapes until the next `resetSimulation`, so every WORLD_REUSES bodies the world
+is built from scratch, and memory stays flat. When an episode has the genes of the body already in
+the world (every episode of a fixed or pre-evolved run, the post-evaluations), that body is not
+loaded again but restarted, again bit for bit as a body just loaded.
 
 The step loop makes five pybullet calls (torques, step, joint states, link states, contacts) and
 keeps the rest in plain floats and small numpy arrays, because it runs ~1e8 times per run.
@@ -29,6 +35,10 @@ Controller = Callable[[np.ndarray], np.ndarray]
 Seed = int | Sequence[int] | np.random.SeedSequence
 OBS_CLIP = 5.0
 AT_LIMIT = 0.99  # |normalised position| above which a joint counts as at its limit
+RENDERER = "tinyRendererPlugin"  # pybullet's camera renderer, loaded into every client
+WORLD_REUSES = 100  # bodies one world holds in turn (~15-30 kB kept each) before a fresh world
+LIFT_JOINT, LIFT = "ignorez", 1000.0  # the root's vertical slide; metres up, far from any contact
+SHM = "/dev/shm"
 
 
 class SimulationError(RuntimeError):
@@ -56,6 +66,32 @@ class _Robot:
     mid: np.ndarray
     inv_half_range: np.ndarray  # 0 where the range has zero width (locked joint)
     locked: np.ndarray
+    moving: list[int]  # every joint with a degree of freedom (the root's included)
+    rest: list[list[float]]  # their positions at load (pybullet puts them at rest)
+    lifted: list[list[float]]  # the same, with the root raised out of reach of the plane
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where a robot's joints and links are (the same for all its bodies)."""
+
+    n: int  # joints, one per link
+    active: list[int]
+    links: list[int]
+    torso: int
+    contact: list[int]
+    fall: frozenset[int]
+    moving: list[int]
+    lift: int  # the root's vertical slide
+
+
+@dataclass(frozen=True)
+class _Built:
+    """The body in the world and the genes it was built from (bytes of the float vector)."""
+
+    genes: bytes
+    robot: _Robot
+    plan: BodyPlan
 
 
 def motor_torques(actions: list[float], scale: list[float], joint_pos: list[float],
@@ -85,6 +121,20 @@ def _notifying(step: Callable[..., None], on_step: Callable[[int], None]) -> Cal
     return stepped
 
 
+def _unload_renderer(client: int) -> None:
+    """Drop the client's built-in TinyRenderer: it only draws camera images, yet it meshes and
+    textures every shape loaded (most of the time of a body load and of the plane)."""
+    plugin = pb.loadPlugin(RENDERER, physicsClientId=client)  # the id of the loaded one
+    if plugin >= 0:
+        pb.unloadPlugin(plugin, physicsClientId=client)
+
+
+def _scratch_dir() -> str | None:
+    """Memory-backed temporary directory for the body files, if the machine has one: pybullet
+    only loads MJCF from a file, and every episode writes one."""
+    return SHM if os.path.isdir(SHM) and os.access(SHM, os.W_OK) else None
+
+
 @dataclass(frozen=True)
 class Start:
     """A built and perturbed body, ready to run."""
@@ -97,17 +147,24 @@ class Simulator:
     """A PyBullet DIRECT client that runs episodes of one robot."""
 
     def __init__(self, robot: str | Body, settings: WorldSettings | None = None,
-                 squash: str = "tanh", task: Task | None = None) -> None:
+                 squash: str = "tanh", task: Task | None = None, camera: bool = True) -> None:
+        """`camera=False`: no renderer in this client (evolution's workers never take a picture),
+        so loading a body does not also build the meshes and textures a camera would draw."""
         self.body = robot if isinstance(robot, Body) else make_body(robot, squash)
         self.task: Task = task or TASKS[self.body.robot]
         if self.task.robot != self.body.robot:
             raise ValueError(f"task of {self.task.robot!r} given for a {self.body.robot} body")
         self.settings = settings or WorldSettings()
         self.client = pb.connect(pb.DIRECT)
-        self._dir = tempfile.mkdtemp(prefix="coevolve-body-")
+        if not camera:
+            _unload_renderer(self.client)
+        self._dir = tempfile.mkdtemp(prefix="coevolve-body-", dir=_scratch_dir())
         self._path = os.path.join(self._dir, f"{self.body.robot}.xml")
         # N·m per unit action, per actuated joint
         self.torque_scale = np.asarray(self.task.motor_coefs) * self.task.power
+        self._built: _Built | None = None  # the body in the world; None: make the world afresh
+        self._uses = 0  # bodies loaded since the world was made
+        self._layout: _Layout | None = None  # read from the first body loaded
 
     @property
     def n_obs(self) -> int:
@@ -138,8 +195,50 @@ class Simulator:
 
     # ----------------------------------------------------------------------------- building
     def build(self, genes: np.ndarray | Sequence[float]) -> tuple[_Robot, BodyPlan]:
-        """Reset the world and load the body of `genes` (the one reset path of every episode)."""
-        plan = self.body.plan(genes)
+        """The body of `genes` in a world of its own, as it is right after loading (the one
+        reset path of every episode): the body already in the world, restarted, when it has
+        these genes (fixed and pre-evolved bodies, post-evaluations), else a new one."""
+        key = np.asarray(genes, dtype=float).tobytes()
+        built, self._built = self._built, None  # a build that fails leaves nothing to reuse
+        if built is not None and built.genes == key:
+            self.restart(built.robot)
+        else:
+            plan = self.body.plan(genes)
+            plane = self.empty_world(built)
+            built = _Built(key, self.scan(self.load(plan), plane), plan)
+        self._built = built
+        return built.robot, built.plan
+
+    def empty_world(self, last: _Built | None) -> int:
+        """The world with only its plane (returned): the `last` body removed from it, or a fresh
+        world when there is none (a first build, or the last one failed) or this world has held
+        WORLD_REUSES bodies."""
+        if last is None or self._uses >= WORLD_REUSES:
+            self.reset_world()
+            plane, self._uses = self.add_plane(), 0
+        else:
+            self.remove_body(last.robot.uid)
+            plane = last.robot.plane
+        self._uses += 1
+        return plane
+
+    def restart(self, robot: _Robot) -> None:
+        """The body in the world back to its state at load, bit for bit (tests/test_world.py):
+        raised out of reach, so that collision detection drops the contact points its last
+        episode left (a new body has none; a kept one would warm-start its first contact),
+        then every joint back where loading put it, at rest."""
+        c, uid, moving = self.client, robot.uid, robot.moving
+        still = [[0.0]] * len(moving)
+        pb.resetJointStatesMultiDof(uid, moving, robot.lifted, still, physicsClientId=c)
+        pb.performCollisionDetection(physicsClientId=c)
+        pb.resetJointStatesMultiDof(uid, moving, robot.rest, still, physicsClientId=c)
+
+    def remove_body(self, uid: int) -> None:
+        """Take a body out of the world (its contacts with the plane go with it)."""
+        pb.removeBody(uid, physicsClientId=self.client)
+
+    def reset_world(self) -> None:
+        """An empty world with the reference's physics parameters."""
         c, s = self.client, self.settings
         pb.resetSimulation(physicsClientId=c)
         pb.setGravity(0, 0, s.gravity, physicsClientId=c)
@@ -148,56 +247,89 @@ class Simulator:
             fixedTimeStep=s.timestep, numSolverIterations=s.solver_iterations,
             numSubSteps=s.substeps, deterministicOverlappingPairs=1, enableFileCaching=0,
             physicsClientId=c)
+
+    def add_plane(self) -> int:
+        """The ground: a procedural plane (no file to parse) with the reference's contact."""
+        c, s = self.client, self.settings
         plane = pb.createMultiBody(
             0, pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c), physicsClientId=c)
         pb.changeDynamics(plane, -1, lateralFriction=s.plane_friction,
                           restitution=s.plane_restitution, physicsClientId=c)
+        return plane
+
+    def load(self, plan: BodyPlan) -> int:
+        """Load the body's MJCF into the world; its unique id."""
         with open(self._path, "w") as f:
             f.write(plan.mjcf)
         try:
-            uid = pb.loadMJCF(self._path, physicsClientId=c)[0]
+            return pb.loadMJCF(self._path, physicsClientId=self.client)[0]
         except pb.error as err:
             raise SimulationError(f"{self.body.robot}: pybullet could not load the body: {err}") \
                 from err
-        return self._scan(uid, plane), plan
 
-    def _scan(self, uid: int, plane: int) -> _Robot:
+    def scan(self, uid: int, plane: int) -> _Robot:
+        """Find the loaded body's joints and links by name, and turn its default motors off.
+
+        The names and their order are the same for every body of a robot (genes change numbers,
+        not the skeleton), so they are read once; each body's joint limits are read anew."""
         c = self.client
         n = pb.getNumJoints(uid, physicsClientId=c)
-        infos = [pb.getJointInfo(uid, j, physicsClientId=c) for j in range(n)]
-        link_of = {info[12].decode(): j for j, info in enumerate(infos)}
-        active = [j for j, info in enumerate(infos)
-                  if not info[1].decode().startswith(("jointfix", "ignore"))]
-        if len(active) != self.task.n_actions:
-            raise SimulationError(
-                f"{self.body.robot}: body has {len(active)} actuated joints, "
-                f"the task expects {self.task.n_actions}")
-        lo = np.array([infos[j][8] for j in active])
-        hi = np.array([infos[j][9] for j in active])
+        if self._layout is None or self._layout.n != n:
+            self._layout = self._read_layout(uid, n)
+        lay = self._layout
+        limits = [pb.getJointInfo(uid, j, physicsClientId=c)[8:10] for j in lay.active]
+        lo = np.array([limit[0] for limit in limits])
+        hi = np.array([limit[1] for limit in limits])
         width = hi - lo
         locked = width <= 1e-9
         inv_half = np.where(locked, 0.0, 2.0 / np.where(locked, 1.0, width))
         pb.setJointMotorControlArray(
-            uid, list(range(n)), pb.POSITION_CONTROL, targetPositions=[0.0] * n,
+            uid, lay.links, pb.POSITION_CONTROL, targetPositions=[0.0] * n,
             targetVelocities=[0.0] * n, positionGains=[0.1] * n, velocityGains=[0.1] * n,
             forces=[0.0] * n, physicsClientId=c)
-        links = list(range(n))
+        rest = [[state[0]] for state in pb.getJointStates(uid, lay.moving, physicsClientId=c)]
+        lifted = [[q + LIFT] if j == lay.lift else [q]
+                  for j, (q,) in zip(lay.moving, rest, strict=True)]
         return _Robot(
-            uid=uid, plane=plane, active=active, links=links, torso=link_of["torso"],
+            uid=uid, plane=plane, active=lay.active, links=lay.links, torso=lay.torso,
+            contact=lay.contact, fall=lay.fall, mid=(lo + hi) / 2.0, inv_half_range=inv_half,
+            locked=locked, moving=lay.moving, rest=rest, lifted=lifted)
+
+    def _read_layout(self, uid: int, n: int) -> _Layout:
+        """Every joint's name and type, once: which are actuated, where torso, contact and fall
+        links are, or one clear error for a body the task cannot run."""
+        c = self.client
+        infos = [pb.getJointInfo(uid, j, physicsClientId=c) for j in range(n)]
+        link_of = {info[12].decode(): j for j, info in enumerate(infos)}
+        joints = [info[1].decode() for info in infos]
+        active = [j for j, name in enumerate(joints) if not name.startswith(("jointfix", "ignore"))]
+        if len(active) != self.task.n_actions:
+            raise SimulationError(
+                f"{self.body.robot}: body has {len(active)} actuated joints, "
+                f"the task expects {self.task.n_actions}")
+        if LIFT_JOINT not in joints:
+            raise SimulationError(f"{self.body.robot}: body has no root joint {LIFT_JOINT!r}")
+        return _Layout(
+            n=n, active=active, links=list(range(n)), torso=link_of["torso"],
             contact=[link_of[name] for name in self.task.contact_links],
             fall=frozenset(link_of[name] for name in self.task.fall_links),
-            mid=(lo + hi) / 2.0, inv_half_range=inv_half, locked=locked)
+            moving=[j for j, info in enumerate(infos) if info[2] != pb.JOINT_FIXED],
+            lift=joints.index(LIFT_JOINT))
 
     # ------------------------------------------------------------------------------ episode
     def reset(self, genes: np.ndarray | Sequence[float], seed: Seed) -> Start:
         """Build the body and perturb its joints: the start state of one episode."""
         robot, plan = self.build(genes)
+        self.perturb(robot, seed)
+        return Start(robot, plan)
+
+    def perturb(self, robot: _Robot, seed: Seed) -> None:
+        """Set the actuated joints to the episode's random start angles, at rest."""
         rng = np.random.default_rng(seed if not isinstance(seed, Sequence) else list(seed))
         q0 = rng.uniform(-self.settings.joint_perturbation, self.settings.joint_perturbation,
                          len(robot.active))
-        for j, q in zip(robot.active, q0.tolist(), strict=True):
-            pb.resetJointState(robot.uid, j, q, 0.0, physicsClientId=self.client)
-        return Start(robot, plan)
+        pb.resetJointStatesMultiDof(robot.uid, robot.active, [[q] for q in q0.tolist()],
+                                    [[0.0]] * len(robot.active), physicsClientId=self.client)
 
     def episode(self, genes: np.ndarray | Sequence[float], controller: Controller, seed: Seed,
                 max_steps: int | None = None, record: bool = False) -> EpisodeResult:
