@@ -87,6 +87,7 @@ study: ## study step 2: walker fixed/co-evolving/pre-evolved, seeds 0-9, to STUD
 results: ## every figure and table of docs/results.md, from the committed runs under results/
 	$(PY) -m analysis.ablation $(RESULTS)/decay --key es.decay --out docs/results/decay
 	$(PY) -m analysis $(RESULTS)/study --out docs/results
+	$(PY) -m analysis.showcase $(RESULTS)/study --out docs/results/robots
 
 figures: ## statistics, figures and report.md from sweeps (SWEEPS="dir ..."; default multirun/paper if present, else multirun/demo)
 	$(PY) -m analysis $(or $(SWEEPS),$(wildcard multirun/paper),multirun/demo) --out figures

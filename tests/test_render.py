@@ -12,6 +12,7 @@ import stat
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from PIL import Image
 
@@ -336,3 +337,22 @@ def test_body_panels_missing_without_bodies(tmp_path, bodies_only):
     assert not (tmp_path / "out" / "figure5.png").exists()
     assert "**Figure 5: co-evolved bodies** is not produced: no co-evolving runs" \
         in report.read_text()
+
+
+# ------------------------------------------------------------------------------- showcase
+def test_showcase_replays_every_retest_and_draws_the_best_run(sweep, tmp_path):
+    from analysis import showcase
+
+    out = tmp_path / "show"
+    assert showcase.main([str(sweep), "--out", str(out)]) == 0
+    episodes = pd.read_csv(out / "episodes.csv")
+    assert len(episodes) == 2 * 10 and episodes["matches_final_json"].all()
+    for seed in (0, 1):
+        final = json.loads((sweep / "walker" / "coevolving" / f"seed_{seed}" / "final.json")
+                           .read_text())
+        mine = episodes[episodes["seed"] == seed].sort_values("episode")
+        assert mine["return"].tolist() == final["returns"]
+        assert (mine["steps"] >= 1).all() and (mine["steps"] <= 1000).all()
+    frames = _frames(out / "walker_coevolving.gif")
+    assert frames[0].shape == (showcase.GIF_SIZE[1], showcase.GIF_SIZE[0], 3)
+    assert "walker_coevolving.gif" in (out / "showcase.md").read_text()

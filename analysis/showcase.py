@@ -1,0 +1,142 @@
+"""What the evolved robots do: every best individual's re-test episodes, and the best run of each
+robot and condition drawn.
+
+    python -m analysis.showcase <sweep dirs> --out DIR
+
+For every finished run it plays the final re-test episodes of the run's best individual again
+(the very episodes `final.json` scored: their returns are checked against it, so a mismatch
+says the code changed) and records how long each lasted, a direct view of the gait (a walker
+that falls ends early; a full episode is 1000 steps). The run whose best individual re-tested
+highest, per robot and condition, has its first re-test episode drawn as a small GIF
+`<robot>_<condition>.gif`. Writes `episodes.csv`, the GIFs and `showcase.md`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import pandas as pd
+
+from coevolve import numerics, rundir
+from coevolve.evolution.evaluation import Evaluator
+from coevolve.evolution.seeds import Purpose, seed_for
+from coevolve.render import Run, load_run, render_episode, save_gif
+
+from . import load
+from .figures import label, robot_label
+from .report import md_table
+
+GIF_SIZE = (320, 214)
+GIF_EVERY = 3  # every 3rd step: 20 frames per second of simulated time, real time
+
+
+def retest_episodes(run: Run) -> list[dict[str, object]]:
+    """The final re-test episodes of `run`'s best individual, played again: steps and return."""
+    stream = run.settings.stream
+    evaluator = Evaluator(run.spec)
+    try:
+        rows = []
+        for e in range(run.settings.final_episodes):
+            r = render_episode(evaluator, run, seed_for(stream, Purpose.FINAL_TEST, e),
+                               seed_for(stream, Purpose.FINAL_TEST, e, 1), every=None)
+            rows.append({"episode": e, "steps": r.steps, "return": r.ret})
+    finally:
+        evaluator.close()
+    return rows
+
+
+def episodes_table(dirs: Sequence[str | Path]) -> pd.DataFrame:
+    """One row per re-test episode of every finished run's best individual."""
+    runs = load.select(load.load(dirs)).included
+    rows = []
+    for _, r in runs.iterrows():
+        run = load_run(r["path"])
+        played = retest_episodes(run)
+        stored = list(run.final_returns or [])
+        same = [p["return"] for p in played] == stored[:len(played)]
+        for p in played:
+            rows.append({"robot": r["robot"], "condition": r["condition"], "seed": r["seed"],
+                         "path": r["path"], **p, "matches_final_json": same})
+    return pd.DataFrame(rows, columns=["robot", "condition", "seed", "path", "episode", "steps",
+                                       "return", "matches_final_json"])
+
+
+def draw_best(episodes: pd.DataFrame, out: Path) -> pd.DataFrame:
+    """Per robot and condition, the run with the best mean re-test: its first re-test episode
+    as a GIF. Returns the chosen runs."""
+    means = (episodes.groupby(["robot", "condition", "seed", "path"], as_index=False)
+             .agg(retest=("return", "mean"), steps=("steps", "mean")))
+    best = means.loc[means.groupby(["robot", "condition"])["retest"].idxmax()]
+    gifs = []
+    for _, b in best.iterrows():
+        run = load_run(b["path"])
+        evaluator = Evaluator(run.spec)
+        try:
+            stream = run.settings.stream
+            r = render_episode(evaluator, run, seed_for(stream, Purpose.FINAL_TEST, 0),
+                               seed_for(stream, Purpose.FINAL_TEST, 0, 1), GIF_SIZE, GIF_EVERY)
+        finally:
+            evaluator.close()
+        gifs.append(save_gif(r.frames, out / f"{b['robot']}_{b['condition']}.gif",
+                             r.frame_seconds).name)
+    return best.assign(gif=gifs)
+
+
+def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
+    per = (episodes.groupby(["robot", "condition"], as_index=False)
+           .agg(runs=("seed", "nunique"), episodes=("steps", "size"),
+                median_steps=("steps", "median"), mean_steps=("steps", "mean"),
+                full_length=("steps", lambda s: float((s >= 1000).mean())),
+                mean_return=("return", "mean")))
+    per["full_length"] = [f"{100 * f:.0f} %" for f in per["full_length"]]
+    lines = ["# The evolved robots", "",
+             "Every finished run's best individual, played again on its 10 final re-test "
+             "episodes (`episodes.csv`); an episode lasts until the robot falls, at most 1000 "
+             "steps (16.5 s).", "",
+             md_table(per, [("robot", "robot"), ("condition", "condition"), ("runs", "runs"),
+                            ("episodes", "episodes"), ("median_steps", "median steps"),
+                            ("mean_steps", "mean steps"), ("full_length", "1000 steps"),
+                            ("mean_return", "mean return")]), ""]
+    if not episodes["matches_final_json"].all():
+        bad = sorted(set(episodes.loc[~episodes["matches_final_json"], "path"]))
+        lines += ["**Not reproduced** (the re-test returns differ from final.json): "
+                  + ", ".join(bad), ""]
+    lines += ["The best run of each condition (highest mean re-test), its first re-test "
+              "episode:", ""]
+    for _, b in best.iterrows():
+        lines += [f"- {robot_label(b['robot'])}, {label(b['condition'])}, seed {b['seed']}: "
+                  f"re-test {b['retest']:.1f}, episodes of {b['steps']:.0f} steps on average "
+                  f"(`{b['path']}`)", "", f"  ![]({b['gif']})", ""]
+    path = out / "showcase.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m analysis.showcase", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dirs", nargs="+", metavar="SWEEP_DIR")
+    p.add_argument("--out", default="figures/showcase", type=Path)
+    args = p.parse_args(argv)
+    try:
+        episodes = episodes_table(args.dirs)
+    except (FileNotFoundError, rundir.RunDirError) as err:
+        print(f"analysis.showcase: {err}", file=sys.stderr)
+        return 2
+    if episodes.empty:
+        print("analysis.showcase: no finished runs", file=sys.stderr)
+        return 1
+    args.out.mkdir(parents=True, exist_ok=True)
+    episodes.to_csv(args.out / "episodes.csv", index=False)
+    best = draw_best(episodes, args.out)
+    path = write_md(episodes, best, args.out)
+    print(f"analysis.showcase: {episodes['path'].nunique()} runs; wrote {path}")
+    return 0 if episodes["matches_final_json"].all() else 1
+
+
+if __name__ == "__main__":
+    numerics.ensure_pinned()  # the re-test episodes must be computed as the runs computed them
+    sys.exit(main())
