@@ -28,9 +28,11 @@ hydra:
       \ slurm_paper, submitit_slurm, submitit_local, joblib)\n  python -m coevolve\
       \ --config-dir <run>/.hydra --config-name config hydra.run.dir=<new dir>   #\
       \ repeat a run\n  python -m coevolve.provenance <run or sweep dir>     # what\
-      \ produced a run or sweep\nRun directories: <sweep dir>/<robot>/<condition>/seed_<seed>\
-      \ (docs/run-directory.md).\nPowered by Hydra (https://hydra.cc); use --hydra-help\
-      \ for Hydra's own options.\n"
+      \ produced a run or sweep\n  python -m coevolve -m ... logger=mlflow       \
+      \       # also log each run to MLflow (then: mlflow ui)\n  python -m coevolve.plan\
+      \ <the sweep's overrides> --cores 128   # its cost, before launching\nRun directories:\
+      \ <sweep dir>/<robot>/<condition>/seed_<seed> (docs/run-directory.md).\nPowered\
+      \ by Hydra (https://hydra.cc); use --hydra-help for Hydra's own options.\n"
     template: '${hydra.help.header}
 
       == Config groups ==
@@ -103,15 +105,10 @@ hydra:
         class: logging.StreamHandler
         formatter: simple
         stream: ext://sys.stdout
-      file:
-        class: logging.FileHandler
-        formatter: simple
-        filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
     root:
       level: INFO
       handlers:
       - console
-      - file
     disable_existing_loggers: false
   env: {}
   mode: MULTIRUN
@@ -121,7 +118,7 @@ hydra:
       _target_: coevolve.config.ValidateConfig
     sweep_summary:
       _target_: coevolve.sweep.SweepSummary
-  output_subdir: .hydra
+  output_subdir: null
   overrides:
     hydra:
     - hydra.sweep.dir=/work/main/results/decay/l2
@@ -164,12 +161,13 @@ hydra:
       provider: schema
     output_dir: ???
     choices:
+      logger: none
       budget: study
       condition: fixed
       robot: walker
       hydra/env: default
       hydra/callbacks: null
-      hydra/job_logging: default
+      hydra/job_logging: coevolve
       hydra/hydra_logging: default
       hydra/hydra_help: default
       hydra/help: coevolve
@@ -245,3 +243,7 @@ world:
 run:
   checkpoint_seconds: 60.0
   variation_every: 100000
+logger:
+  name: none
+  tracking_uri: null
+  experiment: coevolve-${budget.name}
