@@ -110,6 +110,10 @@ class SweepSummary(Callback):
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         self.sweep_dir = Path(config.hydra.sweep.dir)
         rundir.clear_jobs(self.sweep_dir)  # a previous command's records
+        # the summary on the way out reads CSVs with pandas, which starts a thread pool module
+        # on first import: impossible once the interpreter is shutting down, so import it now
+        import pandas  # noqa: F401
+
         atexit.register(self._stopped_early)
 
     def on_job_end(self, config: DictConfig, job_return: JobReturn, **kwargs: Any) -> None:

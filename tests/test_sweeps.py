@@ -337,3 +337,20 @@ def test_scancelled_slurm_job_fails_the_sweep_instead_of_hanging(slurm, tmp_path
     assert prov(long_run)["status"] == "running"  # resumable by the same command
     short = sweep_dir / "smoke" / "walker" / "fixed" / "seed_0"
     assert prov(short)["status"] == "finished" and (short / "final.json").is_file()
+
+
+def test_a_sweep_stopped_early_still_prints_what_it_knows(smoke, tmp_path):
+    """A sweep that dies before its end (a cancelled Slurm job, Ctrl-C) prints the partial summary
+    on the way out, even when nothing had imported pandas yet (it cannot be imported at exit)."""
+    sweep_dir = copy_sweep(smoke, tmp_path / "multirun")
+    code = ("import sys; from omegaconf import OmegaConf; from coevolve.sweep import SweepSummary\n"
+            "assert 'pandas' not in sys.modules, 'the test needs pandas not imported yet'\n"
+            "SweepSummary().on_multirun_start(OmegaConf.create("
+            f"{{'hydra': {{'sweep': {{'dir': {str(sweep_dir)!r}}}}}}}))\n"
+            "sys.exit(2)")
+    env = {**os.environ, "PYTHONPATH": cli_env()["PYTHONPATH"]}
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "stopped before all its jobs reported" in proc.stderr, proc.stderr
+    assert "runs under" in proc.stderr and "8 runs" in proc.stderr, proc.stderr
