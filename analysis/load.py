@@ -25,7 +25,8 @@ FINISHED, FAILED, UNFINISHED = "finished", "failed", "unfinished"
 RUN_COLUMNS = [
     "run_id", "robot", "condition", "seed", "status", "error", "reason", "problem", "path",
     "commit", "dirty", "budget_steps", "steps_done", "n_generations", "first_steps", "last_steps",
-    "final_best_post_eval", "final_retest", "final_retest_std", "final_episodes", "has_variation",
+    "wall_seconds", "final_best_post_eval", "final_retest", "final_retest_std", "final_episodes",
+    "has_variation",
 ]
 #: Identity columns copied onto every row of the per-generation and variation tables.
 KEY_COLUMNS = ["run_id", "robot", "condition", "seed", "status"]
@@ -141,6 +142,8 @@ def read_run(path: Path, run_id: int, problems: list[str]):
         "n_generations": 0 if gens is None else len(gens),
         "first_steps": np.nan if gens is None else float(gens["steps"].iloc[0]),
         "last_steps": np.nan if gens is None else float(gens["steps"].iloc[-1]),
+        "wall_seconds": (np.nan if gens is None or "wall_time" not in gens.columns
+                         else _as_float(gens["wall_time"].iloc[-1])),
         "final_best_post_eval": np.nan if gens is None else float(gens["best_post_eval"].iloc[-1]),
         "final_retest": _as_float((final or {}).get("mean")),
         "final_retest_std": _as_float((final or {}).get("std")),

@@ -96,6 +96,15 @@ def stats_table(ctx: Context) -> pd.DataFrame:
     )
 
 
+def core_hours(runs: pd.DataFrame) -> float:
+    """Compute the runs used: each run's evolution wall time (generations.csv, summed over its
+    sessions) times its evaluation workers (1 when the config does not say). Wall clock, so
+    time a run spent paused or sharing its core counts too: an upper bound on CPU time."""
+    workers = (runs["evaluation.workers"] if "evaluation.workers" in runs.columns
+               else pd.Series(1, index=runs.index)).fillna(1).astype(float)
+    return float((runs["wall_seconds"] * workers).sum(min_count=1) / 3600)
+
+
 def run_counts(ctx: Context) -> pd.DataFrame:
     runs = ctx.data.runs
     inc = set(ctx.selection.included["run_id"])
@@ -108,6 +117,8 @@ def run_counts(ctx: Context) -> pd.DataFrame:
             "found": len(g), "finished": int((st == FINISHED).sum()),
             "unfinished": int((st == UNFINISHED).sum()), "failed": int((st == FAILED).sum()),
             "included": int(g["run_id"].isin(inc).sum()),
+            "env steps (M)": f"{g['last_steps'].sum() / 1e6:,.2f}",
+            "core-hours (wall clock)": fmt_num(core_hours(g), 3),
         })
     df = pd.DataFrame(rows)
     return df.sort_values(["_r", "_o"]).drop(columns=["_r", "_o"]) if len(df) else df

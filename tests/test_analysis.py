@@ -16,6 +16,7 @@ from scipy import stats as sps
 
 from analysis import figures as figmod
 from analysis import grid, load, stats
+from analysis import report as report_mod
 from analysis.__main__ import main
 from analysis.context import FigureResult, Options
 from analysis.pipeline import analyse, compute
@@ -723,3 +724,18 @@ def test_a_missing_condition_shrinks_the_bonferroni_family_and_the_report_says_s
     assert ("walker, re-test of the best individual (final.json): the Bonferroni family shrank "
             "from 3 to 1 (p × 1); not compared: coevolving vs pre_evolved, pre_evolved vs fixed "
             "(no pre_evolved data)") in text
+
+
+def test_the_report_says_the_compute_each_group_used(tmp_path):
+    """Steps and core-hours per robot × condition: wall time of the last row × workers."""
+    paths = write_sweep(tmp_path / "runs", robots=["walker"], conditions=["fixed"], seeds=range(2))
+    data = load.load([tmp_path / "runs"])
+    walls = [float(pd.read_csv(p / "generations.csv")["wall_time"].iloc[-1]) for p in paths]
+    steps = [float(pd.read_csv(p / "generations.csv")["steps"].iloc[-1]) for p in paths]
+    assert "evaluation.workers" not in data.runs.columns  # a config without it: one worker
+    assert report_mod.core_hours(data.runs) == pytest.approx(sum(walls) / 3600)
+    two = data.runs.assign(**{"evaluation.workers": 2})
+    assert report_mod.core_hours(two) == pytest.approx(2 * sum(walls) / 3600)
+    ctx = compute(data, FAST)
+    [row] = report_mod.run_counts(ctx).to_dict("records")
+    assert row["env steps (M)"] == f"{sum(steps) / 1e6:,.2f}"
