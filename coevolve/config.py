@@ -105,7 +105,7 @@ def _twin(settings: type, name: str, **typed: tuple[type, Any]) -> type:
     return twin
 
 
-ESConfig = _twin(ESSettings, "ESConfig", decay=(Decay, Decay.l1))
+ESConfig = _twin(ESSettings, "ESConfig", decay=(Decay, Decay.l2))
 
 
 @dataclass

@@ -33,7 +33,8 @@ ROBOTS = ("walker", "cheetah", "chain7", "chain13")
 CONDITIONS = ("coevolving", "fixed", "pre_evolved")  # pre_evolved takes the coevolving body
 # a few generations each; 20 % of episodes feed the normaliser and a variation row every 1000
 # steps, so those paths are in the numbers too
-COMMON = ("seed=1", "run.variation_every=1000", "brain.normaliser_fraction=0.2")
+COMMON = ("seed=1", "run.variation_every=1000", "brain.normaliser_fraction=0.2",
+          "es.decay=l1")  # recorded under L1, the default then (docs/fidelity.md E1)
 BUDGET = {"walker": 3000, "cheetah": 3000, "chain7": 2000, "chain13": 2000}
 
 

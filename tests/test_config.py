@@ -55,7 +55,7 @@ def test_every_robot_and_condition_composes_and_validates(robot, condition):
     assert resolved["condition"]["name"] == condition
     assert resolved["budget"]["steps"] == 3000 and resolved["seed"] == 0
     assert resolved["evaluation"]["workers"] >= 1
-    assert resolved["body"]["squash"] == "tanh" and resolved["es"]["decay"] == "l1"
+    assert resolved["body"]["squash"] == "tanh" and resolved["es"]["decay"] == "l2"
 
 
 @pytest.mark.parametrize("budget,steps", [("smoke", 3000), ("paper", 100_000_000)])

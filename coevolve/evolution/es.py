@@ -5,8 +5,9 @@ Per generation (es-network §1): ``pairs`` mirrored perturbations θ ± σε_i, 
 shaping, the gradient Σ w_i ε_i / (2·pairs) (not divided by σ), weight decay added to the negative
 gradient, and Adam with the bias correction folded into the step size.
 
-Fidelity choices (DESIGN §3): weight decay is L1 by default, as the paper says (``decay="l2"``
-gives the released code's 0.005·θ); it applies to every coordinate, as in the code. The
+Fidelity choices (DESIGN §3): weight decay is L2 by default, the released code's 0.005·θ, chosen
+by the study's decay ablation (docs/fidelity.md E1; ``decay="l1"`` gives the paper's text,
+0.005·sign θ); it applies to every coordinate, as in the code. The
 perturbation noise of generation g is a pure function of (run seed, g), not a continuing stream, so
 a resumed run needs no RNG state.
 """
@@ -45,8 +46,9 @@ class ESSettings:
     """Adam's ε, added to sqrt(v) (uncorrected), as in OpenAI-ES."""
     weight_decay: float = 0.005
     """Coefficient of the decay term added to the loss gradient; 0 disables it."""
-    decay: Decay = "l1"
-    """``"l1"``: 0.005·sign(θ) (the paper, Ng 2004); ``"l2"``: 0.005·θ (the released code)."""
+    decay: Decay = "l2"
+    """``"l2"``: 0.005·θ (the released code, the default since the decay ablation);
+    ``"l1"``: 0.005·sign(θ) (the paper's text, Ng 2004)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.pairs, bool) or not isinstance(self.pairs, int) or self.pairs < 1:
@@ -129,7 +131,7 @@ class OpenAIES:
         beta2: float = 0.999,
         epsilon: float = 1e-8,
         weight_decay: float = 0.005,
-        decay: Decay = "l1",
+        decay: Decay = "l2",
         salt: tuple[int, ...] = (),
     ) -> None:
         self.settings = ESSettings(
