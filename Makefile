@@ -88,6 +88,7 @@ results: ## every figure and table of docs/results.md, from the committed runs u
 	$(PY) -m analysis.ablation $(RESULTS)/decay --key es.decay --out docs/results/decay
 	$(PY) -m analysis $(RESULTS)/study --out docs/results
 	$(PY) -m analysis.showcase $(RESULTS)/study --out docs/results/robots
+	$(PY) -m analysis.embed docs/results.md
 
 figures: ## statistics, figures and report.md from sweeps (SWEEPS="dir ..."; default multirun/paper if present, else multirun/demo)
 	$(PY) -m analysis $(or $(SWEEPS),$(wildcard multirun/paper),multirun/demo) --out figures

@@ -129,6 +129,7 @@ def _write_tables(ctx: Context, out: Path) -> dict[str, Path]:
         "stats": out / "stats.csv", "stats_md": out / "stats.md", "groups": out / "groups.csv",
         "curves": out / "curves.csv", "variation": out / "variation_curves.csv",
         "runs": out / "runs.csv", "claims": out / "claims.csv",
+        "runs_md": out / "runs.md", "claims_md": out / "claims.md",
     }
     claims_table(ctx).to_csv(paths["claims"], index=False)
     table = stats_table(ctx)
@@ -140,6 +141,9 @@ def _write_tables(ctx: Context, out: Path) -> dict[str, Path]:
     paths["stats_md"].write_text(
         "# Statistics\n\n" + _groups_md(ctx) + "\n\n" + _comparisons_md(ctx) + "\n"
     )
+    counts = run_counts(ctx)
+    paths["runs_md"].write_text(md_table(counts) + "\n" if len(counts) else "No runs.\n")
+    paths["claims_md"].write_text("\n".join(_claims_md(ctx)[2:]) or "No claims to test.\n")
     return paths
 
 

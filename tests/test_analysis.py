@@ -739,3 +739,24 @@ def test_the_report_says_the_compute_each_group_used(tmp_path):
     ctx = compute(data, FAST)
     [row] = report_mod.run_counts(ctx).to_dict("records")
     assert row["env steps (M)"] == f"{sum(steps) / 1e6:,.2f}"
+
+
+def test_embedded_tables_follow_their_files_and_stale_ones_are_caught(tmp_path, capsys):
+    from analysis import embed
+
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "stats.md").write_text("| a |\n|---|\n| 1 |\n")
+    page = tmp_path / "page.md"
+    page.write_text("# R\n\nprose\n<!-- embed: t/stats.md -->\nold\n<!-- end embed -->\nmore\n")
+    assert embed.main([str(page), "--check"]) == 1
+    assert "stale blocks: t/stats.md" in capsys.readouterr().err
+    assert embed.main([str(page)]) == 0
+    assert page.read_text() == ("# R\n\nprose\n<!-- embed: t/stats.md -->\n| a |\n|---|\n| 1 |\n"
+                                "<!-- end embed -->\nmore\n")
+    assert embed.main([str(page), "--check"]) == 0
+    page.write_text("<!-- embed: t/missing.md -->\n<!-- end embed -->\n")
+    assert embed.main([str(page)]) == 2
+    assert "embedded file t/missing.md does not exist" in capsys.readouterr().err
+    page.write_text("<!-- embed: t/stats.md -->\nnever closed\n")
+    assert embed.main([str(page)]) == 2
+    assert "without '<!-- end embed -->'" in capsys.readouterr().err

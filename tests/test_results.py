@@ -40,6 +40,15 @@ def test_the_study_tables_are_what_its_runs_give():
     assert claims_table(ctx).to_csv(index=False) == committed["claims.csv"]
 
 
+def test_the_results_page_shows_the_tables_as_committed():
+    """docs/results.md's embedded tables are the committed files (make results refreshes both)."""
+    from analysis import embed
+
+    _committed(ROOT / "docs" / "results.md")
+    _, stale = embed.refresh(ROOT / "docs" / "results.md")
+    assert not stale, f"docs/results.md shows stale copies of {stale}: run make results"
+
+
 def test_the_decay_ablation_tables_are_what_its_runs_give():
     committed = {name: _committed(DOCS / "decay" / name)
                  for name in ("ablation_groups.csv", "ablation_tests.csv")}
