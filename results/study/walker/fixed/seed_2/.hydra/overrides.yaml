@@ -1,0 +1,7 @@
+- robot=walker
+- condition=fixed
+- seed=2
+- budget=study
+- budget.steps=2000000
+- es.decay=l2
+- evaluation.workers=1
