@@ -88,7 +88,9 @@ def read_run(path: Path, run_id: int, problems: list[str]):
     read = _reading(path, own)
     prov = read(rundir.read_provenance) or {}
     raw_cfg = read(rundir.read_config) or {}
-    cfg = flatten(raw_cfg)
+    # the columns are the config as the run resolved it (provenance's copy): a saved config may
+    # hold interpolations only the run could resolve, e.g. workers = ${coevolve_cores:}
+    cfg = flatten(prov.get("config") or raw_cfg)
     final = read(rundir.read_final)
     gens = read(rundir.read_generations)
     var = read(rundir.read_variation)

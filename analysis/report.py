@@ -100,8 +100,10 @@ def core_hours(runs: pd.DataFrame) -> float:
     """Compute the runs used: each run's evolution wall time (generations.csv, summed over its
     sessions) times its evaluation workers (1 when the config does not say). Wall clock, so
     time a run spent paused or sharing its core counts too: an upper bound on CPU time."""
-    workers = (runs["evaluation.workers"] if "evaluation.workers" in runs.columns
-               else pd.Series(1, index=runs.index)).fillna(1).astype(float)
+    if "evaluation.workers" in runs.columns:
+        workers = pd.to_numeric(runs["evaluation.workers"], errors="coerce").fillna(1)
+    else:
+        workers = pd.Series(1.0, index=runs.index)
     return float((runs["wall_seconds"] * workers).sum(min_count=1) / 3600)
 
 

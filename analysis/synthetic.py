@@ -179,6 +179,7 @@ def write_run(
         "command": ["python", "-m", "coevolve", f"robot={robot}", f"condition={condition}"],
         "started": "2026-01-01T00:00:00",
         "ended": "2026-01-01T01:00:00" if status in ("finished", "failed") else None,
+        "config": cfg,  # the resolved config, as a run records it
     }
     (run_dir / "provenance.json").write_text(json.dumps(prov, indent=1))
     return run_dir

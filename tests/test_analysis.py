@@ -760,3 +760,20 @@ def test_embedded_tables_follow_their_files_and_stale_ones_are_caught(tmp_path, 
     page.write_text("<!-- embed: t/stats.md -->\nnever closed\n")
     assert embed.main([str(page)]) == 2
     assert "without '<!-- end embed -->'" in capsys.readouterr().err
+
+
+def test_config_columns_are_the_run_s_resolved_config(tmp_path):
+    """A saved .hydra/config.yaml may keep an interpolation only the run could resolve
+    (workers = ${coevolve_cores:}, the cores of the machine it ran on): the columns, and the
+    core-hours, come from provenance.json's resolved copy."""
+    run = write_run(tmp_path / "walker" / "fixed" / "seed_0", condition="fixed")
+    hydra_cfg = run / ".hydra" / "config.yaml"
+    hydra_cfg.write_text(hydra_cfg.read_text() + "evaluation:\n  workers: ${coevolve_cores:}\n")
+    prov = json.loads((run / "provenance.json").read_text())
+    prov["config"]["evaluation"] = {"workers": 2}
+    (run / "provenance.json").write_text(json.dumps(prov))
+    data = load.load([tmp_path])
+    assert not data.problems
+    assert data.runs["evaluation.workers"].tolist() == [2]
+    wall = float(pd.read_csv(run / "generations.csv")["wall_time"].iloc[-1])
+    assert report_mod.core_hours(data.runs) == pytest.approx(2 * wall / 3600)
