@@ -102,7 +102,8 @@ def _difference_claims(ctx: Context) -> list[dict]:
 
 def variation_ratios(ctx: Context, kind: str) -> pd.DataFrame:
     """Per co-evolving run: mean `kind` variation in the last third of its budget over the
-    middle third's."""
+    middle third's; NaN when its best individual did not change at all in the middle third
+    (the ratio is undefined: such runs are counted, never dropped silently)."""
     var = ctx.data.variation
     col = f"{kind}_variation"
     runs = ctx.selection.included
@@ -115,10 +116,11 @@ def variation_ratios(ctx: Context, kind: str) -> pd.DataFrame:
             continue
         middle = v[(v["steps"] > budget / 3) & (v["steps"] <= 2 * budget / 3)][col]
         last = v[v["steps"] > 2 * budget / 3][col]
-        if middle.empty or last.empty or middle.mean() <= 0:
+        if middle.empty or last.empty:
             continue
-        out.append({"run_id": run["run_id"], "robot": run["robot"],
-                    "ratio": last.mean() / middle.mean(), "last": last.mean()})
+        ratio = last.mean() / middle.mean() if middle.mean() > 0 else np.nan
+        out.append({"run_id": run["run_id"], "robot": run["robot"], "ratio": ratio,
+                    "last": last.mean()})
     return pd.DataFrame(out, columns=["run_id", "robot", "ratio", "last"])
 
 
@@ -126,7 +128,14 @@ def _rate_claims(ctx: Context) -> list[dict]:
     rows = []
     for kind in ("control", "body"):
         ratios = variation_ratios(ctx, kind)
-        for robot, g in ratios.groupby("robot", sort=True):
+        for robot, everyone in ratios.groupby("robot", sort=True):
+            g = everyone[np.isfinite(everyone["ratio"])]
+            still = everyone[~np.isfinite(everyone["ratio"])]
+            undefined = (f"; {len(still)} left out: no change in the middle third "
+                         f"({int((still['last'] > 0).sum())} of them changing again in the "
+                         "last)" if len(still) else "")
+            if g.empty:
+                continue
             ci = bootstrap_mean_ci(g["ratio"].to_numpy(), n_resamples=ctx.options.resamples,
                                    confidence=ctx.options.confidence,
                                    rng=rng_for(ctx.options.seed, "claims", robot, kind))
@@ -141,7 +150,7 @@ def _rate_claims(ctx: Context) -> list[dict]:
                          "almost constant rate",
                 "observed": (f"last third / middle third of the budget: {mean:.2f} (90 % CI "
                              f"{lo:.2f}–{hi:.2f}), {int((g['last'] > 0).sum())} of {len(g)} "
-                             "runs still changing"),
+                             f"runs still changing{undefined}"),
                 "verdict": SUPPORTED if inside else CONTRADICTED if outside else NOT_SIGNIFICANT,
                 "A12": np.nan, "p_bonferroni": np.nan, "seeds_needed": np.nan,
             })

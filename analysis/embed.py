@@ -6,25 +6,47 @@ A page such as docs/results.md carries blocks
     ... (replaced) ...
     <!-- end embed -->
 
-whose body is the named file (a path relative to the page), verbatim. `make results` refreshes
-them after the analysis; `--check` only says which blocks are stale (exit 1), so a test can keep
-the prose page from drifting from its data.
+whose body is the named file (a path relative to the page): its text verbatim, but for its own
+top-level title (the page has its headings) and its relative links and images, which are
+rebased to point from the page to the same files. `make results` refreshes the blocks after
+the analysis; `--check` only says which blocks are stale (exit 1), so a test can keep the prose
+page from drifting from its data.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+LINK = re.compile(r"(\]\()(?P<target>[^)\s]+)(\))")
 BLOCK = re.compile(r"(<!-- embed: (?P<src>[^ ]+) -->\n)(?P<body>.*?)(<!-- end embed -->)",
                    re.DOTALL)
 
 
 class EmbedError(ValueError):
     """A block names a file that does not exist, or a block is not closed."""
+
+
+def embedded(src: Path, page: Path) -> str:
+    """The text `src` shows inside `page`: without its `# title`, links rebased to the page."""
+    lines = src.read_text().splitlines()
+    if lines and lines[0].startswith("# "):
+        lines = lines[1:]
+        while lines and not lines[0].strip():
+            lines = lines[1:]
+    where = os.path.relpath(src.parent, page.parent)
+
+    def rebase(match: re.Match[str]) -> str:
+        target = match["target"]
+        if re.match(r"^([a-z][a-z0-9+.-]*:|/|#)", target) or where == ".":
+            return match.group(0)
+        return match.group(1) + Path(where, target).as_posix() + match.group(3)
+
+    return "\n".join(LINK.sub(rebase, line) for line in lines) + "\n"
 
 
 def refresh(page: Path) -> tuple[str, list[str]]:
@@ -38,8 +60,7 @@ def refresh(page: Path) -> tuple[str, list[str]]:
         src = page.parent / match["src"]
         if not src.is_file():
             raise EmbedError(f"{page}: embedded file {match['src']} does not exist ({src})")
-        new = src.read_text()
-        new = new if new.endswith("\n") else new + "\n"
+        new = embedded(src, page)
         if new != match["body"]:
             changed.append(match["src"])
         return match.group(1) + new + match.group(4)

@@ -7,7 +7,7 @@ For every finished run it plays the final re-test episodes of the run's best ind
 (the very episodes `final.json` scored: their returns are checked against it, so a mismatch
 says the code changed) and records how long each lasted, a direct view of the gait (a walker
 that falls ends early; a full episode is 1000 steps). The run whose best individual re-tested
-highest, per robot and condition, has its first re-test episode drawn as a small GIF
+highest, per robot and condition, has its re-test episode of median return drawn as a small GIF
 `<robot>_<condition>.gif`. Writes `episodes.csv`, the GIFs and `showcase.md`.
 """
 
@@ -64,25 +64,35 @@ def episodes_table(dirs: Sequence[str | Path]) -> pd.DataFrame:
                                        "return", "matches_final_json"])
 
 
+def median_episode(episodes: pd.DataFrame) -> pd.Series:
+    """A run's typical re-test episode: the one of median return (the lower of the two middle
+    ones for an even count), not the first, which may be its one fall."""
+    ranked = episodes.sort_values(["return", "episode"], kind="stable")
+    return ranked.iloc[(len(ranked) - 1) // 2]
+
+
 def draw_best(episodes: pd.DataFrame, out: Path) -> pd.DataFrame:
-    """Per robot and condition, the run with the best mean re-test: its first re-test episode
-    as a GIF. Returns the chosen runs."""
+    """Per robot and condition, the run with the best mean re-test: its median re-test episode
+    as a GIF. Returns the chosen runs, with the episode drawn."""
     means = (episodes.groupby(["robot", "condition", "seed", "path"], as_index=False)
              .agg(retest=("return", "mean"), steps=("steps", "mean")))
-    best = means.loc[means.groupby(["robot", "condition"])["retest"].idxmax()]
-    gifs = []
+    best = means.loc[means.groupby(["robot", "condition"])["retest"].idxmax()].copy()
+    gifs, drawn = [], []
     for _, b in best.iterrows():
+        episode = median_episode(episodes[episodes["path"] == b["path"]])
+        e = int(episode["episode"])
         run = load_run(b["path"])
         evaluator = Evaluator(run.spec)
         try:
             stream = run.settings.stream
-            r = render_episode(evaluator, run, seed_for(stream, Purpose.FINAL_TEST, 0),
-                               seed_for(stream, Purpose.FINAL_TEST, 0, 1), GIF_SIZE, GIF_EVERY)
+            r = render_episode(evaluator, run, seed_for(stream, Purpose.FINAL_TEST, e),
+                               seed_for(stream, Purpose.FINAL_TEST, e, 1), GIF_SIZE, GIF_EVERY)
         finally:
             evaluator.close()
         gifs.append(save_gif(r.frames, out / f"{b['robot']}_{b['condition']}.gif",
                              r.frame_seconds).name)
-    return best.assign(gif=gifs)
+        drawn.append(f"episode {e}: {r.steps} steps, return {r.ret:.1f}")
+    return best.assign(gif=gifs, drawn=drawn)
 
 
 def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
@@ -92,6 +102,7 @@ def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
                 full_length=("steps", lambda s: float((s >= 1000).mean())),
                 mean_return=("return", "mean")))
     per["full_length"] = [f"{100 * f:.0f} %" for f in per["full_length"]]
+    per["condition"] = per["condition"].map(label)
     lines = ["# The evolved robots", "",
              "Every finished run's best individual, played again on its 10 final re-test "
              "episodes (`episodes.csv`); an episode lasts until the robot falls, at most 1000 "
@@ -104,12 +115,12 @@ def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
         bad = sorted(set(episodes.loc[~episodes["matches_final_json"], "path"]))
         lines += ["**Not reproduced** (the re-test returns differ from final.json): "
                   + ", ".join(bad), ""]
-    lines += ["The best run of each condition (highest mean re-test), its first re-test "
-              "episode:", ""]
+    lines += ["The best run of each condition (highest mean re-test), its re-test episode of "
+              "median return:", ""]
     for _, b in best.iterrows():
         lines += [f"- {robot_label(b['robot'])}, {label(b['condition'])}, seed {b['seed']}: "
-                  f"re-test {b['retest']:.1f}, episodes of {b['steps']:.0f} steps on average "
-                  f"(`{b['path']}`)", "", f"  ![]({b['gif']})", ""]
+                  f"re-test {b['retest']:.1f}, episodes of {b['steps']:.0f} steps on average; "
+                  f"drawn: {b['drawn']} (`{b['path']}`)", "", f"  ![]({b['gif']})", ""]
     path = out / "showcase.md"
     path.write_text("\n".join(lines))
     return path

@@ -639,6 +639,26 @@ def test_claims_supported_contradicted_or_not_significant(tmp_path):
     assert row["verdict"] == "not significant at this scale" and row["seeds_needed"] > 3
 
 
+def test_a_run_without_change_in_the_middle_third_is_counted_not_dropped(tmp_path):
+    """Its ratio last/middle is undefined; the claim says so instead of silently using n - 1."""
+    write_sweep(tmp_path, robots=["walker"], conditions=["coevolving"], seeds=range(4),
+                n_generations=30)
+    run = tmp_path / "walker" / "coevolving" / "seed_0"
+    var = pd.read_csv(run / "variation.csv")
+    budget = float(load.load([run]).runs["budget_steps"].iloc[0])
+    middle = (var["steps"] > budget / 3) & (var["steps"] <= 2 * budget / 3)
+    assert middle.any()
+    var.loc[middle, ["control_variation", "body_variation"]] = 0.0
+    var.to_csv(run / "variation.csv", index=False)
+    from analysis.claims import claims_table
+
+    ctx = compute(load.load([tmp_path]), Options(resamples=500, curve_resamples=50))
+    observed = claims_table(ctx).set_index("claim").loc[
+        "walker: body parameters of co-evolving runs keep changing at an almost constant rate",
+        "observed"]
+    assert "3 of 3 runs still changing; 1 left out: no change in the middle third" in observed
+
+
 # ------------------------------------------------------- issue 9: what analysis must not hide
 def test_a_malformed_generations_row_is_reported_never_shifted(tmp_path):
     """An extra field in the first data row used to become pandas' index, shifting every column
@@ -754,6 +774,13 @@ def test_embedded_tables_follow_their_files_and_stale_ones_are_caught(tmp_path, 
     assert page.read_text() == ("# R\n\nprose\n<!-- embed: t/stats.md -->\n| a |\n|---|\n| 1 |\n"
                                 "<!-- end embed -->\nmore\n")
     assert embed.main([str(page), "--check"]) == 0
+    # the file's title goes (the page has its own); its links and images point from the page
+    (tmp_path / "t" / "show.md").write_text("# Title\n\n![](a.gif) [b](sub/b.csv) "
+                                            "[w](https://x.org/y) [h](#here)\n")
+    page.write_text("<!-- embed: t/show.md -->\n<!-- end embed -->\n")
+    assert embed.main([str(page)]) == 0
+    assert page.read_text() == ("<!-- embed: t/show.md -->\n![](t/a.gif) [b](t/sub/b.csv) "
+                                "[w](https://x.org/y) [h](#here)\n<!-- end embed -->\n")
     page.write_text("<!-- embed: t/missing.md -->\n<!-- end embed -->\n")
     assert embed.main([str(page)]) == 2
     assert "embedded file t/missing.md does not exist" in capsys.readouterr().err

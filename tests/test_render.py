@@ -355,4 +355,13 @@ def test_showcase_replays_every_retest_and_draws_the_best_run(sweep, tmp_path):
         assert (mine["steps"] >= 1).all() and (mine["steps"] <= 1000).all()
     frames = _frames(out / "walker_coevolving.gif")
     assert frames[0].shape == (showcase.GIF_SIZE[1], showcase.GIF_SIZE[0], 3)
-    assert "walker_coevolving.gif" in (out / "showcase.md").read_text()
+    text = (out / "showcase.md").read_text()
+    assert "walker_coevolving.gif" in text
+    # the drawn episode is the best run's median-return one, and its length is the GIF's
+    means = episodes.groupby("seed")["return"].mean()
+    best = episodes[episodes["seed"] == means.idxmax()]
+    typical = showcase.median_episode(best)
+    assert sorted(best["return"]).index(typical["return"]) == (len(best) - 1) // 2
+    assert f"drawn: episode {int(typical['episode'])}: {int(typical['steps'])} steps" in text
+    assert len(frames) == -(-int(typical["steps"]) // showcase.GIF_EVERY) or \
+        len(frames) == int(typical["steps"]) // showcase.GIF_EVERY + 1

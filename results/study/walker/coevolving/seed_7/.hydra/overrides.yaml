@@ -1,0 +1,5 @@
+- robot=walker
+- condition=coevolving
+- seed=7
+- budget=study
+- budget.steps=2000000
