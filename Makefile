@@ -84,10 +84,12 @@ study: ## study step 2: walker fixed/co-evolving/pre-evolved, seeds 0-9, to STUD
 		budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER); fi
 	$(MAKE) results
 
+# the milestone docs/results.md reports: every run as it stood when it finished MILESTONE steps
+MILESTONE ?= $(STUDY_STEPS)
 results: ## every figure and table of docs/results.md, from the committed runs under results/
 	$(PY) -m analysis.ablation $(RESULTS)/decay --key es.decay --out docs/results/decay
-	$(PY) -m analysis $(RESULTS)/study --out docs/results
-	$(PY) -m analysis.showcase $(RESULTS)/study --out docs/results/robots
+	$(PY) -m analysis $(RESULTS)/study --budget $(MILESTONE) --out docs/results
+	$(PY) -m analysis.showcase $(RESULTS)/study --budget $(MILESTONE) --out docs/results/robots
 	$(PY) -m analysis.embed docs/results.md
 
 figures: ## statistics, figures and report.md from sweeps (SWEEPS="dir ..."; default multirun/paper if present, else multirun/demo)

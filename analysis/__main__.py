@@ -32,6 +32,10 @@ def parser() -> argparse.ArgumentParser:
                    help="points of the common step grid per robot (default: %(default)s)")
     p.add_argument("--grid-step", type=float, default=None,
                    help="grid spacing in steps (e.g. 1e5); overrides --grid-points")
+    p.add_argument("--budget", type=float, default=None, metavar="STEPS",
+                   help="a milestone: analyse every run as it stood when it finished this "
+                   "budget, also after it was extended (its rows up to then, the re-test made "
+                   "then); runs that have not finished it are left out as unfinished")
     p.add_argument("--alpha", type=float, default=Options.alpha,
                    help="significance level after Bonferroni (default: %(default)s)")
     return p
@@ -50,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     options = Options(
         include_unfinished=args.include_unfinished, resamples=args.resamples,
         curve_resamples=args.curve_resamples, seed=args.seed, grid_points=args.grid_points,
-        grid_step=args.grid_step, alpha=args.alpha,
+        grid_step=args.grid_step, alpha=args.alpha, budget=args.budget,
     )
     try:
         ctx, figures, report = analyse(args.dirs, args.out, options)

@@ -78,6 +78,11 @@ def _entries(ctx: Context, robot: str, notes: list[str]) -> list[dict[str, Any]]
             without += 1
             continue
         genes, post_eval, squash = best
+        if post_eval != float(row["final_best_post_eval"]):  # e.g. a milestone, extended since
+            notes.append(f"{robot}: {row['path']}: best.npz is a later best individual "
+                         f"(post-evaluation {post_eval:.4g}) than the rows analysed "
+                         f"({row['final_best_post_eval']:.4g}); left out")
+            continue
         squash = squash or row.get("body.squash") or "tanh"
         seed = row["seed"]
         out.append({"seed": None if pd.isna(seed) else int(seed), "post_eval": post_eval,
@@ -206,7 +211,8 @@ def body_figure(ctx: Context, out: Path, *, key: str, title: str, robots: list[s
     out.mkdir(parents=True, exist_ok=True)
     result.paths = [out / f"{key}.png", out / f"{key}.pdf"]
     image.save(result.paths[0], dpi=(DPI, DPI), optimize=True)
-    image.save(result.paths[1], "PDF", resolution=DPI)
+    # no creation date: the same runs give the same bytes (committed figures change only with data)
+    image.save(result.paths[1], "PDF", resolution=DPI, creationDate=None, modDate=None)
     result.caption = (
         f"{what} First picture: the hand-designed body; then the best body of each co-evolving "
         "run (seed, and the post-evaluation of that individual from best.npz), all of a robot "

@@ -28,6 +28,7 @@ class Options:
     grid_step: float | None = None
     confidence: float = 0.9
     alpha: float = 0.05
+    budget: float | None = None  # a milestone: every run as it stood when it finished this budget
 
 
 @dataclass

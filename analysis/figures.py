@@ -117,7 +117,8 @@ def _save(fig, out: Path, key: str) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{key}.png", out / f"{key}.pdf"]
     fig.savefig(paths[0], dpi=DPI, bbox_inches="tight")
-    fig.savefig(paths[1], bbox_inches="tight")
+    # no creation date: the same runs give the same bytes (committed figures change only with data)
+    fig.savefig(paths[1], bbox_inches="tight", metadata={"CreationDate": None})
     plt.close(fig)
     return paths
 

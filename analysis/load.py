@@ -79,11 +79,32 @@ def _reading(path: Path, problems: list[str]) -> Callable[[Callable[[Path], Any]
     return read
 
 
-def read_run(path: Path, run_id: int, problems: list[str]):
+def at_milestone(milestone: float, prov: dict[str, Any], final: dict[str, Any] | None,
+                 history: list[dict[str, Any]], gens: pd.DataFrame | None,
+                 var: pd.DataFrame | None):
+    """The run as it stood when it finished the budget `milestone`, even if it has been extended
+    since (its rows up to then never change: docs/running.md): (status, reason, the re-test made
+    then or None, the rows up to then, the variation records up to then)."""
+    done = [f for f in [*history, *([final] if final else [])]
+            if f.get("budget_steps") == milestone]
+    if not done:
+        steps = prov.get("steps_done", "?")
+        return (UNFINISHED, f"not finished at the {milestone:,.0f}-step milestone (status "
+                f"{prov.get('status')!r}, {steps} steps)", None, gens, var)
+    end = done[-1]["steps"]
+
+    def upto(table: pd.DataFrame | None) -> pd.DataFrame | None:
+        return None if table is None else table[table["steps"] <= end].reset_index(drop=True)
+
+    return FINISHED, None, done[-1], upto(gens), upto(var)
+
+
+def read_run(path: Path, run_id: int, problems: list[str], milestone: float | None = None):
     """One run → (inventory row, flat config, generations frame or None, variation or None).
 
     `problems` gets a line for each damaged file and for each disagreement between the config,
-    provenance and the directory name; the row's `problem` says why the run cannot be used."""
+    provenance and the directory name; the row's `problem` says why the run cannot be used.
+    `milestone`: the run as it stood when it finished that budget (`at_milestone`)."""
     own: list[str] = []
     read = _reading(path, own)
     prov = read(rundir.read_provenance) or {}
@@ -120,6 +141,11 @@ def read_run(path: Path, run_id: int, problems: list[str]):
             reason = "provenance says finished but final.json is missing"
         else:
             reason = f"status {state!r}, {prov.get('steps_done', '?')} of {budget} steps"
+    if milestone is not None and prov:
+        history = read(rundir.read_final_history) or []
+        status, reason, final, gens, var = at_milestone(milestone, prov, final, history, gens,
+                                                        var)
+        error, budget = None, milestone
 
     if gens is not None and (not len(gens) or "best_post_eval" not in gens.columns):
         gens = None
@@ -140,7 +166,8 @@ def read_run(path: Path, run_id: int, problems: list[str]):
         "commit": git.get("commit"),
         "dirty": git.get("dirty"),
         "budget_steps": None if budget is None else float(budget),
-        "steps_done": prov.get("steps_done"),
+        "steps_done": (final or {}).get("steps") if milestone is not None and final
+        else prov.get("steps_done"),
         "n_generations": 0 if gens is None else len(gens),
         "first_steps": np.nan if gens is None else float(gens["steps"].iloc[0]),
         "last_steps": np.nan if gens is None else float(gens["steps"].iloc[-1]),
@@ -175,13 +202,14 @@ def _tidy(frames: list[tuple[int, pd.DataFrame]], runs: pd.DataFrame, extra: lis
     return pd.concat([keys[KEY_COLUMNS], body, keys[extra]], axis=1)
 
 
-def load(dirs: Iterable[str | Path]) -> Dataset:
-    """Load every run under `dirs` (all statuses; use `select` for the statistics' subset)."""
+def load(dirs: Iterable[str | Path], milestone: float | None = None) -> Dataset:
+    """Load every run under `dirs` (all statuses; use `select` for the statistics' subset);
+    with `milestone`, each run as it stood when it finished that budget."""
     dirs = [Path(d) for d in dirs]
     problems: list[str] = []
     rows, cfgs, gen_frames, var_frames = [], [], [], []
     for run_id, path in enumerate(find_run_dirs(dirs)):
-        row, cfg, gens, var = read_run(path, run_id, problems)
+        row, cfg, gens, var = read_run(path, run_id, problems, milestone)
         rows.append(row)
         cfgs.append(cfg)
         if gens is not None:

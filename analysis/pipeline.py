@@ -115,7 +115,7 @@ def analyse(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    data = load(dirs)
+    data = load(dirs, options.budget)
     if data.runs.empty:
         raise NoRuns("no runs under " + ", ".join(str(d) for d in data.sources)
                      + " (no run directory holds provenance.json or generations.csv)")

@@ -243,9 +243,14 @@ def _method_md(ctx: Context) -> list[str]:
         f"{robot} ends at {fmt_steps(g[-1])} steps ({len(g)} points)"
         for robot, g in sorted(ctx.grids.items(), key=lambda kv: robot_sort_key(kv[0]))
     )
+    milestone = ([f"- Milestone: every run as it stood when it finished {o.budget:,.0f} steps, "
+                  "also if it has been extended since (its rows up to that generation, the "
+                  "re-test made then, from `final_history.json`); runs that had not finished it "
+                  "are left out."] if o.budget is not None else [])
     return [
         "## Method",
         "",
+        *milestone,
         f"- Runs: {'all identified runs (finished, unfinished and failed)' if o.include_unfinished else 'finished runs only (provenance status `finished` and `final.json` present)'}.",  # noqa: E501
         f"- Step grid: per robot, {spacing} up to the robot's budget ({grids or 'no data'}). "
         "Each grid point takes the run's last `best_post_eval` at or before it; points before "

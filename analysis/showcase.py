@@ -48,9 +48,23 @@ def retest_episodes(run: Run) -> list[dict[str, object]]:
     return rows
 
 
-def episodes_table(dirs: Sequence[str | Path]) -> pd.DataFrame:
-    """One row per re-test episode of every finished run's best individual."""
-    runs = load.select(load.load(dirs)).included
+class MovedOn(RuntimeError):
+    """Runs have a newer best individual than the milestone asked for (extended since)."""
+
+
+def episodes_table(dirs: Sequence[str | Path], milestone: float | None = None) -> pd.DataFrame:
+    """One row per re-test episode of every finished run's best individual (with `milestone`:
+    of the runs as they stood then, which needs their best individual of then)."""
+    runs = load.select(load.load(dirs, milestone)).included
+    if milestone is not None:
+        moved = [r["path"] for _, r in runs.iterrows()
+                 if (best := rundir.read_best(Path(r["path"]))) is not None
+                 and float(best["post_eval"]) != float(r["final_best_post_eval"])]
+        if moved:
+            raise MovedOn(f"{len(moved)} runs have a newer best individual than the "
+                          f"{milestone:,.0f}-step milestone (extended since; e.g. {moved[0]}): "
+                          "their best of then is not kept, so the drawings of the milestone "
+                          "stay as they are")
     rows = []
     for _, r in runs.iterrows():
         run = load_run(r["path"])
@@ -131,9 +145,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("dirs", nargs="+", metavar="SWEEP_DIR")
     p.add_argument("--out", default="figures/showcase", type=Path)
+    p.add_argument("--budget", type=float, default=None, metavar="STEPS",
+                   help="a milestone: the runs as they stood when they finished this budget")
     args = p.parse_args(argv)
     try:
-        episodes = episodes_table(args.dirs)
+        episodes = episodes_table(args.dirs, args.budget)
+    except MovedOn as err:
+        print(f"analysis.showcase: {err}")
+        return 0
     except (FileNotFoundError, rundir.RunDirError) as err:
         print(f"analysis.showcase: {err}", file=sys.stderr)
         return 2

@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -804,3 +805,15 @@ def test_config_columns_are_the_run_s_resolved_config(tmp_path):
     assert data.runs["evaluation.workers"].tolist() == [2]
     wall = float(pd.read_csv(run / "generations.csv")["wall_time"].iloc[-1])
     assert report_mod.core_hours(data.runs) == pytest.approx(2 * wall / 3600)
+
+
+
+def test_the_same_runs_draw_the_same_bytes(tmp_path):
+    """PDFs carry no creation date: a regenerated report changes only where its data did."""
+    write_sweep(tmp_path / "runs", robots=["walker"], conditions=["fixed", "coevolving"],
+                seeds=range(3))
+    analyse([tmp_path / "runs"], tmp_path / "a", FAST)
+    time.sleep(1.1)  # a creation date (whole seconds) would now differ
+    analyse([tmp_path / "runs"], tmp_path / "b", FAST)
+    for name in ("figure2.pdf", "figure2.png", "figure3.pdf", "figure4.pdf"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name

@@ -75,6 +75,36 @@ def test_a_finished_run_extended_to_2n_equals_a_run_to_2n(to_n, to_2n, tmp_path)
     assert again.returncode == 0 and "already finished" in output(again)
 
 
+def test_the_analysis_at_a_milestone_is_the_analysis_before_the_extension(to_n, tmp_path):
+    """`--budget N` on a run extended to 2N gives the very tables the run gave when it finished
+    N: a study's report holds while its runs grow."""
+    from analysis import load
+    from analysis.claims import claims_table
+    from analysis.context import Options
+    from analysis.pipeline import compute
+    from analysis.report import stats_table
+
+    def tables(dirs, milestone=None):
+        ctx = compute(load.load(dirs, milestone), Options(resamples=200, curve_resamples=20,
+                                                          budget=milestone))
+        return (stats_table(ctx).to_csv(), ctx.groups.to_csv(), claims_table(ctx).to_csv(),
+                ctx.curves.to_csv(), ctx.selection.included[["seed", "final_retest",
+                                                             "last_steps"]].to_csv())
+
+    before = tmp_path / "before" / "walker" / "coevolving" / "seed_5"
+    shutil.copytree(to_n, before)
+    extended = tmp_path / "after" / "walker" / "coevolving" / "seed_5"
+    shutil.copytree(to_n, extended)
+    done = run_cli(extended, [*RUN, f"budget.steps={2 * N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    assert tables([tmp_path / "after"], N) == tables([tmp_path / "before"])
+    assert tables([tmp_path / "before"], N) == tables([tmp_path / "before"])
+    # a milestone the run never finished leaves it out, saying why
+    runs = load.load([tmp_path / "after"], 1.5 * N).runs
+    assert runs["status"].tolist() == ["unfinished"]
+    assert "not finished at the 2,250-step milestone" in runs["reason"].iloc[0]
+
+
 def test_an_interrupted_run_resumed_with_a_larger_budget_equals_a_run_to_it(to_2n, tmp_path):
     run_dir = tmp_path / "run"
     proc = start_cli(run_dir, [*RUN, f"budget.steps={N}"])

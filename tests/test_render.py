@@ -365,3 +365,19 @@ def test_showcase_replays_every_retest_and_draws_the_best_run(sweep, tmp_path):
     assert f"drawn: episode {int(typical['episode'])}: {int(typical['steps'])} steps" in text
     assert len(frames) == -(-int(typical["steps"]) // showcase.GIF_EVERY) or \
         len(frames) == int(typical["steps"]) // showcase.GIF_EVERY + 1
+
+
+def test_a_body_newer_than_the_rows_analysed_is_left_out_with_a_note(sweep):
+    """At a milestone of a run extended since, best.npz holds a later best individual: Figure 5
+    must not draw it as the milestone's body."""
+    from analysis import bodies, load
+    from analysis.context import Options
+    from analysis.pipeline import compute
+
+    ctx = compute(load.load([sweep]), Options(resamples=100, curve_resamples=10))
+    notes: list[str] = []
+    assert len(bodies._entries(ctx, "walker", notes)) == 2 and not notes
+    inc = ctx.selection.included
+    ctx.selection.included = inc.assign(final_best_post_eval=inc["final_best_post_eval"] - 1.0)
+    assert bodies._entries(ctx, "walker", notes) == []
+    assert len(notes) == 2 and "best.npz is a later best individual" in notes[0]

@@ -31,10 +31,19 @@ def _committed(path: Path) -> str:
     return path.read_text()
 
 
+def milestone() -> float:
+    """The budget docs/results reports (its runs.csv): the study's runs as they stood when they
+    finished it, whatever they have done since."""
+    with open(DOCS / "runs.csv", newline="") as f:
+        budgets = {float(r["budget_steps"]) for r in csv.DictReader(f) if r["budget_steps"]}
+    assert len(budgets) == 1, f"docs/results mixes budgets {sorted(budgets)}"
+    return budgets.pop()
+
+
 def test_the_study_tables_are_what_its_runs_give():
     committed = {name: _committed(DOCS / name) for name in ("stats.csv", "groups.csv",
                                                              "claims.csv")}
-    ctx = compute(load.load([RESULTS / "study"]), Options())
+    ctx = compute(load.load([RESULTS / "study"], milestone()), Options(budget=milestone()))
     assert stats_table(ctx).to_csv(index=False) == committed["stats.csv"]
     assert ctx.groups.to_csv(index=False) == committed["groups.csv"]
     assert claims_table(ctx).to_csv(index=False) == committed["claims.csv"]
