@@ -140,11 +140,11 @@ hydra:
     - condition=fixed,coevolving
     - seed=range(10)
     - budget=study
-    - budget.steps=2000000
+    - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=2000000,budget=study,condition=fixed,coevolving,robot=walker,seed=range(10)
+    override_dirname: budget.steps=5000000,budget=study,condition=fixed,coevolving,robot=walker,seed=range(10)
     id: ???
     num: ???
     config_name: config
@@ -211,7 +211,7 @@ condition:
   source_sweep: null
 budget:
   name: study
-  steps: 2000000
+  steps: 5000000
 seed: 0
 seeding: independent
 evaluation:
