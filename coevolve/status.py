@@ -196,17 +196,18 @@ def _groups(runs: Iterable[RunStatus]) -> dict[tuple[str, str], list[RunStatus]]
     return out
 
 
-def pending(sweep_dir: Path, existing: set[Path]) -> list[RunStatus]:
+def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict[Path, int]]:
     """The jobs of the sweep's latest command (Hydra's multirun.yaml) that have no run directory
-    yet, with their budgets (each job composed as the sweep composes it)."""
+    yet, with their budgets (each job composed as the sweep composes it); and the budget the
+    command gives each run that exists (a larger one extends it)."""
     from coevolve import plan
 
     found = rundir.read_sweep_task(sweep_dir)
     if found is None or found[1] != rundir.DEFAULT_SUBDIR:
-        return []  # not a sweep, or its jobs are placed where only Hydra knows
+        return [], {}  # not a sweep, or its jobs are placed where only Hydra knows
     task = [o for o in found[0] if not o.lstrip("+~").startswith(("hydra.", "hydra/"))]
     jobs = plan.sweep_jobs(task, None).jobs
-    out = []
+    out, budgets = [], {}
     for overrides, job in zip(plan.expand(task), jobs, strict=True):
         given = dict(o.split("=", 1) for o in overrides if "=" in o)
         seed = int(given.get("seed", 0))
@@ -214,7 +215,20 @@ def pending(sweep_dir: Path, existing: set[Path]) -> list[RunStatus]:
         if path.resolve() not in existing:
             out.append(RunStatus(path, job.robot, job.condition, seed, PENDING,
                                  budget=job.budget))
-    return out
+        else:
+            budgets[path.resolve()] = job.budget
+    return out, budgets
+
+
+def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:
+    """A run that stopped (finished or interrupted) below the budget its sweep's latest command
+    gives it is still to do: that command extends it (docs/running.md, "Runs that grow")."""
+    for r in runs:
+        target = budgets.get(r.path.resolve())
+        if r.state in (FINISHED, INTERRUPTED) and target and r.budget and target > r.budget:
+            r.notes.append(f"the sweep extends it from {r.budget:,} to {target:,} steps")
+            r.state = PENDING if r.state == FINISHED else r.state
+            r.budget = target
 
 
 def collect(dirs: Sequence[str | Path], stale_minutes: float = 15.0) -> list[RunStatus]:
@@ -225,7 +239,9 @@ def collect(dirs: Sequence[str | Path], stale_minutes: float = 15.0) -> list[Run
     existing = {d.resolve() for d in found}
     for d in dirs:
         try:
-            runs += pending(Path(d), existing)
+            new, budgets = pending(Path(d), existing)
+            runs += new
+            mark_extensions(runs, budgets)
         except (rundir.RunDirError, ValueError) as err:  # a sweep whose jobs no longer compose
             print(f"status: {d}: the jobs not started yet are not shown ({err})",
                   file=sys.stderr)

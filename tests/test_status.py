@@ -99,6 +99,17 @@ def test_jobs_not_started_are_pending_and_other_configs_are_marked(tmp_path):
     assert _row(text, 0).split()[3] == _row(text, 1).split()[3] == "finished"
     assert "other config (" in _row(text, 9) and "es.sigma=0.5" in _row(text, 9)
     assert "other config" not in _row(text, 0)
+    # the sweep's latest command gives a larger budget: its finished runs are still to do
+    task = (sweep / "multirun.yaml").read_text()
+    assert "budget.steps=300" in task
+    (sweep / "multirun.yaml").write_text(task.replace("budget.steps=300", "budget.steps=900"))
+    shown = subprocess.run([sys.executable, "-m", "coevolve.status", str(sweep)], cwd=ROOT,
+                           env=cli_env(), capture_output=True, text=True, timeout=120)
+    text = shown.stdout
+    assert _row(text, 0).split()[3] == "pending" and _row(text, 0).split()[5] == "900"
+    assert "the sweep extends it from 300 to 900 steps" in _row(text, 0)
+    assert _row(text, 9).split()[3] == "finished"  # not one of the command's jobs
+    assert "all 4 runs finished" not in text and "steps to go" in text
 
 
 def test_no_runs_and_a_missing_directory(tmp_path):
