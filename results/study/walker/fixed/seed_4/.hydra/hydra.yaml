@@ -2,10 +2,21 @@ hydra:
   run:
     dir: outputs/${budget.name}/${robot.name}/${condition.name}/seed_${seed}
   sweep:
-    dir: /work/main/results/decay/l2
+    dir: /work/main/results/study
     subdir: ${robot.name}/${condition.name}/seed_${seed}
   launcher:
-    _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
+    _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
+    n_jobs: ${coevolve_jobs:}
+    backend: null
+    prefer: processes
+    require: null
+    verbose: 0
+    timeout: null
+    pre_dispatch: 2*n_jobs
+    batch_size: auto
+    temp_folder: null
+    max_nbytes: null
+    mmap_mode: r
   sweeper:
     _target_: hydra._internal.core_plugins.basic_sweeper.BasicSweeper
     max_batch_size: null
@@ -28,9 +39,11 @@ hydra:
       \ slurm_paper, submitit_slurm, submitit_local, joblib)\n  python -m coevolve\
       \ --config-dir <run>/.hydra --config-name config hydra.run.dir=<new dir>   #\
       \ repeat a run\n  python -m coevolve.provenance <run or sweep dir>     # what\
-      \ produced a run or sweep\nRun directories: <sweep dir>/<robot>/<condition>/seed_<seed>\
-      \ (docs/run-directory.md).\nPowered by Hydra (https://hydra.cc); use --hydra-help\
-      \ for Hydra's own options.\n"
+      \ produced a run or sweep\n  python -m coevolve -m ... logger=mlflow       \
+      \       # also log each run to MLflow (then: mlflow ui)\n  python -m coevolve.plan\
+      \ <the sweep's overrides> --cores 128   # its cost, before launching\nRun directories:\
+      \ <sweep dir>/<robot>/<condition>/seed_<seed> (docs/run-directory.md).\nPowered\
+      \ by Hydra (https://hydra.cc); use --hydra-help for Hydra's own options.\n"
     template: '${hydra.help.header}
 
       == Config groups ==
@@ -103,15 +116,10 @@ hydra:
         class: logging.StreamHandler
         formatter: simple
         stream: ext://sys.stdout
-      file:
-        class: logging.FileHandler
-        formatter: simple
-        filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
     root:
       level: INFO
       handlers:
       - console
-      - file
     disable_existing_loggers: false
   env: {}
   mode: MULTIRUN
@@ -121,24 +129,23 @@ hydra:
       _target_: coevolve.config.ValidateConfig
     sweep_summary:
       _target_: coevolve.sweep.SweepSummary
-  output_subdir: .hydra
+  output_subdir: null
   overrides:
     hydra:
-    - hydra.sweep.dir=/work/main/results/decay/l2
+    - hydra.sweep.dir=/work/main/results/study
+    - hydra/launcher=local
     - hydra.mode=MULTIRUN
     task:
     - robot=walker
     - condition=fixed
     - seed=4
     - budget=study
-    - budget.steps=2000000
-    - es.decay=l2
-    - evaluation.workers=1
+    - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=2000000,budget=study,condition=fixed,es.decay=l2,evaluation.workers=1,robot=walker,seed=4
-    id: '4'
+    override_dirname: budget.steps=5000000,budget=study,condition=fixed,robot=walker,seed=4
+    id: coevolve_4
     num: 4
     config_name: config
     env_set: {}
@@ -162,18 +169,19 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/decay/l2/walker/fixed/seed_4
+    output_dir: /work/main/results/study/walker/fixed/seed_4
     choices:
+      logger: none
       budget: study
       condition: fixed
       robot: walker
       hydra/env: default
       hydra/callbacks: null
-      hydra/job_logging: default
+      hydra/job_logging: coevolve
       hydra/hydra_logging: default
       hydra/hydra_help: default
       hydra/help: coevolve
       hydra/sweeper: basic
-      hydra/launcher: basic
+      hydra/launcher: local
       hydra/output: default
   verbose: false
