@@ -70,7 +70,7 @@ def _entries(ctx: Context, robot: str, notes: list[str]) -> list[dict[str, Any]]
     out, without = [], 0
     for _, row in inc.iterrows():
         try:
-            best = _read_best(Path(row["path"]))
+            best = _read_best(Path(row["best_dir"] or row["path"]))
         except rundir.RunDirError as exc:
             notes.append(f"{robot}: {exc}")
             continue

@@ -26,7 +26,7 @@ RUN_COLUMNS = [
     "run_id", "robot", "condition", "seed", "status", "error", "reason", "problem", "path",
     "commit", "dirty", "budget_steps", "steps_done", "n_generations", "first_steps", "last_steps",
     "wall_seconds", "final_best_post_eval", "final_retest", "final_retest_std", "final_episodes",
-    "has_variation",
+    "has_variation", "best_dir",
 ]
 #: Identity columns copied onto every row of the per-generation and variation tables.
 KEY_COLUMNS = ["run_id", "robot", "condition", "seed", "status"]
@@ -79,24 +79,22 @@ def _reading(path: Path, problems: list[str]) -> Callable[[Callable[[Path], Any]
     return read
 
 
-def at_milestone(milestone: float, prov: dict[str, Any], final: dict[str, Any] | None,
-                 history: list[dict[str, Any]], gens: pd.DataFrame | None,
-                 var: pd.DataFrame | None):
-    """The run as it stood when it finished the budget `milestone`, even if it has been extended
-    since (its rows up to then never change: docs/running.md): (status, reason, the re-test made
-    then or None, the rows up to then, the variation records up to then)."""
-    done = [f for f in [*history, *([final] if final else [])]
-            if f.get("budget_steps") == milestone]
-    if not done:
+def at_milestone(milestone: float, prov: dict[str, Any], done: dict[str, Any] | None,
+                 gens: pd.DataFrame | None, var: pd.DataFrame | None):
+    """The run as it stood when it finished the budget `milestone` (`done`: the re-test made
+    then), even if it has been extended since (its rows up to then never change:
+    docs/running.md): (status, reason, the re-test, the rows up to then, the variation records
+    up to then)."""
+    if done is None:
         steps = prov.get("steps_done", "?")
         return (UNFINISHED, f"not finished at the {milestone:,.0f}-step milestone (status "
                 f"{prov.get('status')!r}, {steps} steps)", None, gens, var)
-    end = done[-1]["steps"]
 
     def upto(table: pd.DataFrame | None) -> pd.DataFrame | None:
-        return None if table is None else table[table["steps"] <= end].reset_index(drop=True)
+        return (None if table is None
+                else table[table["steps"] <= done["steps"]].reset_index(drop=True))
 
-    return FINISHED, None, done[-1], upto(gens), upto(var)
+    return FINISHED, None, done, upto(gens), upto(var)
 
 
 def read_run(path: Path, run_id: int, problems: list[str], milestone: float | None = None):
@@ -141,11 +139,12 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
             reason = "provenance says finished but final.json is missing"
         else:
             reason = f"status {state!r}, {prov.get('steps_done', '?')} of {budget} steps"
+    best_dir: Path | None = path
     if milestone is not None and prov:
-        history = read(rundir.read_final_history) or []
-        status, reason, final, gens, var = at_milestone(milestone, prov, final, history, gens,
-                                                        var)
+        done = read(lambda p: rundir.final_at(p, milestone))
+        status, reason, final, gens, var = at_milestone(milestone, prov, done, gens, var)
         error, budget = None, milestone
+        best_dir = read(lambda p: rundir.best_dir_at(p, milestone))
 
     if gens is not None and (not len(gens) or "best_post_eval" not in gens.columns):
         gens = None
@@ -178,6 +177,7 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
         "final_retest_std": _as_float((final or {}).get("std")),
         "final_episodes": (final or {}).get("episodes"),
         "has_variation": var is not None and len(var) > 0,
+        "best_dir": None if best_dir is None else str(best_dir),  # its best.npz, best_body.json
     }
     return row, cfg, gens, var
 

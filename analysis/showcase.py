@@ -14,6 +14,7 @@ highest, per robot and condition, has its re-test episode of median return drawn
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,6 +22,7 @@ from pathlib import Path
 import pandas as pd
 
 from coevolve import numerics, rundir
+from coevolve.evolution.engine import Individual
 from coevolve.evolution.evaluation import Evaluator
 from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.render import Run, load_run, render_episode, save_gif
@@ -52,22 +54,35 @@ class MovedOn(RuntimeError):
     """Runs have a newer best individual than the milestone asked for (extended since)."""
 
 
-def episodes_table(dirs: Sequence[str | Path], milestone: float | None = None) -> pd.DataFrame:
-    """One row per re-test episode of every finished run's best individual (with `milestone`:
-    of the runs as they stood then, which needs their best individual of then)."""
+def analysed_runs(dirs: Sequence[str | Path], milestone: float | None = None
+                  ) -> tuple[pd.DataFrame, dict[str, Run]]:
+    """Every finished run (with `milestone`: as it stood then, its best individual and re-test
+    of then, kept under milestones/ when it was extended since), by path."""
     runs = load.select(load.load(dirs, milestone)).included
-    if milestone is not None:
-        moved = [r["path"] for _, r in runs.iterrows()
-                 if (best := rundir.read_best(Path(r["path"]))) is not None
-                 and float(best["post_eval"]) != float(r["final_best_post_eval"])]
-        if moved:
-            raise MovedOn(f"{len(moved)} runs have a newer best individual than the "
-                          f"{milestone:,.0f}-step milestone (extended since; e.g. {moved[0]}): "
-                          "their best of then is not kept, so the drawings of the milestone "
-                          "stay as they are")
-    rows = []
+    out, moved = {}, []
     for _, r in runs.iterrows():
         run = load_run(r["path"])
+        if milestone is not None:
+            best = rundir.read_best(Path(r["best_dir"])) if r["best_dir"] else None
+            if best is None or float(best["post_eval"]) != float(r["final_best_post_eval"]):
+                moved.append(r["path"])
+                continue
+            final = rundir.final_at(Path(r["path"]), milestone) or {}
+            run = dataclasses.replace(run, best=Individual.from_arrays(best),
+                                      final_returns=tuple(final.get("returns", ())))
+        out[r["path"]] = run
+    if moved:
+        raise MovedOn(f"{len(moved)} runs were extended past the {milestone:,.0f}-step "
+                      f"milestone before their best individual of then was kept (e.g. "
+                      f"{moved[0]}): the drawings of the milestone stay as they are")
+    return runs, out
+
+
+def episodes_table(runs: pd.DataFrame, played_runs: dict[str, Run]) -> pd.DataFrame:
+    """One row per re-test episode of every run's best individual."""
+    rows = []
+    for _, r in runs.iterrows():
+        run = played_runs[r["path"]]
         played = retest_episodes(run)
         stored = list(run.final_returns or [])
         same = [p["return"] for p in played] == stored[:len(played)]
@@ -85,7 +100,7 @@ def median_episode(episodes: pd.DataFrame) -> pd.Series:
     return ranked.iloc[(len(ranked) - 1) // 2]
 
 
-def draw_best(episodes: pd.DataFrame, out: Path) -> pd.DataFrame:
+def draw_best(episodes: pd.DataFrame, played_runs: dict[str, Run], out: Path) -> pd.DataFrame:
     """Per robot and condition, the run with the best mean re-test: its median re-test episode
     as a GIF. Returns the chosen runs, with the episode drawn."""
     means = (episodes.groupby(["robot", "condition", "seed", "path"], as_index=False)
@@ -95,7 +110,7 @@ def draw_best(episodes: pd.DataFrame, out: Path) -> pd.DataFrame:
     for _, b in best.iterrows():
         episode = median_episode(episodes[episodes["path"] == b["path"]])
         e = int(episode["episode"])
-        run = load_run(b["path"])
+        run = played_runs[b["path"]]
         evaluator = Evaluator(run.spec)
         try:
             stream = run.settings.stream
@@ -149,7 +164,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="a milestone: the runs as they stood when they finished this budget")
     args = p.parse_args(argv)
     try:
-        episodes = episodes_table(args.dirs, args.budget)
+        runs, played_runs = analysed_runs(args.dirs, args.budget)
+        episodes = episodes_table(runs, played_runs)
     except MovedOn as err:
         print(f"analysis.showcase: {err}")
         return 0
@@ -161,7 +177,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     args.out.mkdir(parents=True, exist_ok=True)
     episodes.to_csv(args.out / "episodes.csv", index=False)
-    best = draw_best(episodes, args.out)
+    best = draw_best(episodes, played_runs, args.out)
     path = write_md(episodes, best, args.out)
     print(f"analysis.showcase: {episodes['path'].nunique()} runs; wrote {path}")
     return 0 if episodes["matches_final_json"].all() else 1

@@ -66,12 +66,15 @@ class RunRecorder:
     @staticmethod
     def supersede_final_in(run_dir: Path) -> None:
         """Before a finished run is extended: its final.json joins final_history.json (the
-        re-tests at earlier budgets, oldest first), and the run has no final until its new end.
-        Safe to repeat after a kill: a final already in the history is not added twice."""
+        re-tests at earlier budgets, oldest first), its best individual is kept under
+        milestones/<budget>/, and the run has no final until its new end. Safe to repeat after
+        a kill: a final already in the history is not added twice."""
         path = Path(run_dir) / FINAL
         final = rundir.read_final(run_dir)
         if final is None:
             return
+        if "budget_steps" in final:
+            rundir.keep_milestone_best(run_dir, final["budget_steps"])
         history = rundir.read_final_history(run_dir)
         if final not in history:
             rundir.write_json(Path(run_dir) / FINAL_HISTORY, [*history, final])

@@ -40,6 +40,7 @@ BEST = "best.npz"
 BEST_BODY = "best_body.json"
 FINAL = "final.json"
 FINAL_HISTORY = "final_history.json"
+MILESTONES = "milestones"  # milestones/<budget>/: the best individual of each budget extended past
 CHECKPOINT = "checkpoint.npz"
 PREVIOUS_CHECKPOINT = "checkpoint.previous.npz"  # the fallback if CHECKPOINT is damaged
 LOG = "coevolve.log"
@@ -419,6 +420,45 @@ def read_best_body(run_dir: Path) -> dict[str, Any] | None:
     """best_body.json (None when absent)."""
     path = Path(run_dir) / BEST_BODY
     return _object(path, read_json(path), FRESH_START)
+
+
+# ------------------------------------------------------------------------------- milestones
+def milestone_dir(run_dir: Path, budget: float) -> Path:
+    """Where a run extended past `budget` keeps that budget's best.npz and best_body.json."""
+    return Path(run_dir) / MILESTONES / str(int(budget))
+
+
+def keep_milestone_best(run_dir: Path, budget: float) -> None:
+    """Before an extension replaces them: copy best.npz and best_body.json, the best individual
+    of the budget just finished, into `milestone_dir` (never overwriting a kept copy, so a kill
+    and a repeat keep the first)."""
+    target = milestone_dir(run_dir, budget)
+    for name in (BEST, BEST_BODY):
+        source = Path(run_dir) / name
+        if source.exists() and not (target / name).exists():
+            with writing(target):
+                target.mkdir(parents=True, exist_ok=True)
+            atomic_write(target / name, source.read_bytes())
+
+
+def final_at(run_dir: Path, budget: float) -> dict[str, Any] | None:
+    """The re-test a run made when it finished `budget` (final.json, or the entry of
+    final_history.json once it has been extended), or None."""
+    final = read_final(run_dir)
+    done = [f for f in [*read_final_history(run_dir), *([final] if final else [])]
+            if f.get("budget_steps") == budget]
+    return done[-1] if done else None
+
+
+def best_dir_at(run_dir: Path, budget: float) -> Path | None:
+    """The directory whose best.npz and best_body.json are the best individual as of `budget`:
+    the run's own while final.json is that budget's, else the kept milestone copy (None when
+    the run was extended before copies were kept)."""
+    final = read_final(run_dir)
+    if final is not None and final.get("budget_steps") == budget:
+        return Path(run_dir)
+    kept = milestone_dir(run_dir, budget)
+    return kept if (kept / BEST).exists() else None
 
 
 T = TypeVar("T")

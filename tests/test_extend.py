@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import pytest
 from helpers import (
     ROOT,
@@ -99,6 +100,26 @@ def test_the_analysis_at_a_milestone_is_the_analysis_before_the_extension(to_n, 
     assert done.returncode == 0, output(done)[-3000:]
     assert tables([tmp_path / "after"], N) == tables([tmp_path / "before"])
     assert tables([tmp_path / "before"], N) == tables([tmp_path / "before"])
+    # the best individual of N is kept when the extension replaces it: Figure 5 and the
+    # showcase of the milestone draw it
+    for name in ("best.npz", "best_body.json"):
+        assert (extended / "milestones" / str(N) / name).read_bytes() == (before / name
+                                                                          ).read_bytes()
+    from analysis import bodies, showcase
+
+    def bodies_at(dirs, milestone=None):
+        ctx = compute(load.load(dirs, milestone), Options(resamples=20, curve_resamples=5,
+                                                          budget=milestone))
+        return [(e["seed"], e["post_eval"], e["genes"].tolist())
+                for e in bodies._entries(ctx, "walker", [])]
+
+    assert bodies_at([tmp_path / "after"], N) == bodies_at([tmp_path / "before"])
+    for where, milestone in (("after", N), ("before", None)):
+        argv = [str(tmp_path / where), "--out", str(tmp_path / f"show_{where}")]
+        assert showcase.main(argv + ([] if milestone is None else ["--budget", str(N)])) == 0
+    shown = {w: pd.read_csv(tmp_path / f"show_{w}" / "episodes.csv").drop(columns="path")
+             for w in ("after", "before")}
+    assert shown["after"].equals(shown["before"]) and shown["after"]["matches_final_json"].all()
     # a milestone the run never finished leaves it out, saying why
     runs = load.load([tmp_path / "after"], 1.5 * N).runs
     assert runs["status"].tolist() == ["unfinished"]
