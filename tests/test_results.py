@@ -95,3 +95,17 @@ def test_the_studys_first_seeds_are_the_ablation_runs_continued():
         budget = int(load.load([ablation_run]).runs.iloc[0]["budget_steps"])
         assert _rows(study_run / "generations.csv", budget) == _rows(
             ablation_run / "generations.csv", budget), study_run
+
+
+def test_the_study_robots_replay_as_committed(tmp_path):
+    """Every best individual of the milestone, replayed on its re-test episodes, gives the
+    committed episodes.csv (lengths and returns), and its returns are its final re-test's."""
+    from analysis import showcase
+
+    committed = _committed(DOCS / "robots" / "episodes.csv")
+    budget = milestone()
+    runs, played = showcase.analysed_runs([RESULTS / "study"], budget)
+    episodes = showcase.episodes_table(runs, played)
+    rel = episodes.assign(path=[str(Path(p).relative_to(ROOT)) for p in episodes["path"]])
+    assert rel.to_csv(index=False) == committed
+    assert episodes["matches_final_json"].all()
