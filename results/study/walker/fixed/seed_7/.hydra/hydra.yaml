@@ -140,11 +140,11 @@ hydra:
     - condition=fixed
     - seed=7
     - budget=study
-    - budget.steps=2000000
+    - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=2000000,budget=study,condition=fixed,robot=walker,seed=7
+    override_dirname: budget.steps=5000000,budget=study,condition=fixed,robot=walker,seed=7
     id: coevolve_7
     num: 7
     config_name: config
