@@ -48,8 +48,7 @@ def settings_for(robot: str, condition: str, workers: int, budget: int, extra: t
     (no checkpoints before the end; `over` replaces fields)."""
     from hydra import compose, initialize_config_dir
 
-    from coevolve.config import plain, register
-    from coevolve.runner import settings_from
+    from coevolve.config import plain, register, settings_from
 
     register()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):

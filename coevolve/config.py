@@ -15,7 +15,7 @@ import typing
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hydra.core.config_store import ConfigStore
 from hydra.errors import CompactHydraException
@@ -25,6 +25,9 @@ from omegaconf.errors import OmegaConfBaseException
 
 from coevolve.evolution.es import ESSettings
 from coevolve.world.settings import WorldSettings
+
+if TYPE_CHECKING:
+    from coevolve.evolution.engine import EvolutionSettings
 
 ROBOTS = ("walker", "cheetah", "chain7", "chain13")
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
@@ -313,3 +316,38 @@ def _numbers(node: Any, key: str = "") -> list[tuple[str, float]]:
 def plain(cfg: DictConfig) -> dict[str, Any]:
     """The resolved config as plain Python values (enums as their names)."""
     return OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------- config -> the engine's settings
+def body_options(robot: dict[str, Any]) -> tuple[tuple[str, float], ...]:
+    """The robot group's body variation ranges that are set, as the body's keyword options."""
+    keys = ("change_rate", "angle_range", "limit_range", "start_lift")
+    return tuple((k, float(robot[k])) for k in keys if robot.get(k) is not None)
+
+
+def settings_from(cfg: dict[str, Any],
+                  source: dict[str, Any] | None = None) -> EvolutionSettings:
+    """Plain resolved config (and a pre-evolved source) -> the engine's settings."""
+    from coevolve.evolution.engine import EvolutionSettings  # the simulator: only to build a run
+    from coevolve.world import TASKS
+
+    robot = cfg["robot"]
+    task = dataclasses.replace(
+        TASKS[robot["name"]], power=robot["power"], motor_coefs=tuple(robot["motor_coefs"]),
+        min_height=robot["min_height"], max_pitch=robot["max_pitch"],
+        fall_links=tuple(robot["fall_links"]), limit_penalty=robot["limit_penalty"],
+        floor_penalty=robot["floor_penalty"], energy_coef=robot["energy_coef"])
+    return EvolutionSettings(
+        robot=robot["name"], condition=cfg["condition"]["name"], seed=cfg["seed"],
+        budget_steps=cfg["budget"]["steps"], workers=cfg["evaluation"]["workers"],
+        es=ESSettings(**cfg["es"]), hidden=cfg["brain"]["hidden"],
+        action_noise=cfg["brain"]["action_noise"],
+        normaliser_fraction=cfg["brain"]["normaliser_fraction"],
+        post_eval_episodes=cfg["evaluation"]["post_eval_episodes"],
+        final_episodes=cfg["evaluation"]["final_episodes"],
+        variation_every=cfg["run"]["variation_every"],
+        checkpoint_seconds=cfg["run"]["checkpoint_seconds"],
+        squash=source["squash"] if source else cfg["body"]["squash"],
+        world=WorldSettings(**cfg["world"]),
+        source_body=tuple(source["genes"]) if source else None,
+        task=task, body_options=body_options(robot), seeding=cfg["seeding"])

@@ -109,7 +109,7 @@ def run_config(run_dir: Path) -> dict[str, Any]:
 
 def run_settings(run_dir: Path) -> EvolutionSettings:
     """The run's EvolutionSettings, with the squash its bodies were built with (best_body.json)."""
-    from coevolve.runner import settings_from
+    from coevolve.config import settings_from
 
     settings = settings_from(run_config(run_dir))
     with _reading():

@@ -8,7 +8,6 @@ provenance.json up to date (running -> finished, or failed with the error).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import fcntl
 import logging
 import os
@@ -21,12 +20,10 @@ from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
 
 from coevolve import numerics, provenance, rundir, tracking
-from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, validate
-from coevolve.evolution.engine import Evolution, EvolutionSettings
-from coevolve.evolution.es import ESSettings
+from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, validate
+from coevolve.evolution.engine import Evolution
 from coevolve.records import RunRecorder
 from coevolve.rundir import FINAL, HydraRecord, RunDirError, WriteError
-from coevolve.world import TASKS, WorldSettings
 
 log = logging.getLogger("coevolve")
 
@@ -37,35 +34,6 @@ class RunError(CompactHydraException, RuntimeError):
 
 
 # --------------------------------------------------------------------------- config -> settings
-def body_options(robot: dict[str, Any]) -> tuple[tuple[str, float], ...]:
-    keys = ("change_rate", "angle_range", "limit_range", "start_lift")
-    return tuple((k, float(robot[k])) for k in keys if robot.get(k) is not None)
-
-
-def settings_from(cfg: dict[str, Any], source: dict[str, Any] | None = None) -> EvolutionSettings:
-    """Plain resolved config (and a pre-evolved source) -> the engine's settings."""
-    robot = cfg["robot"]
-    task = dataclasses.replace(
-        TASKS[robot["name"]], power=robot["power"], motor_coefs=tuple(robot["motor_coefs"]),
-        min_height=robot["min_height"], max_pitch=robot["max_pitch"],
-        fall_links=tuple(robot["fall_links"]), limit_penalty=robot["limit_penalty"],
-        floor_penalty=robot["floor_penalty"], energy_coef=robot["energy_coef"])
-    return EvolutionSettings(
-        robot=robot["name"], condition=cfg["condition"]["name"], seed=cfg["seed"],
-        budget_steps=cfg["budget"]["steps"], workers=cfg["evaluation"]["workers"],
-        es=ESSettings(**cfg["es"]), hidden=cfg["brain"]["hidden"],
-        action_noise=cfg["brain"]["action_noise"],
-        normaliser_fraction=cfg["brain"]["normaliser_fraction"],
-        post_eval_episodes=cfg["evaluation"]["post_eval_episodes"],
-        final_episodes=cfg["evaluation"]["final_episodes"],
-        variation_every=cfg["run"]["variation_every"],
-        checkpoint_seconds=cfg["run"]["checkpoint_seconds"],
-        squash=source["squash"] if source else cfg["body"]["squash"],
-        world=WorldSettings(**cfg["world"]),
-        source_body=tuple(source["genes"]) if source else None,
-        task=task, body_options=body_options(robot), seeding=cfg["seeding"])
-
-
 # ------------------------------------------------------------------------------- pre-evolved
 def source_dir(cfg: dict[str, Any]) -> tuple[Path, str] | None:
     """The pre-evolved source run directory, and how the config named it (for messages)."""
@@ -335,4 +303,4 @@ def _steps_done(run_dir: Path) -> int:
     return steps[-1] if steps else 0
 
 
-__all__ = ["ConfigError", "RunError", "load_source", "run", "settings_from"]
+__all__ = ["ConfigError", "RunError", "load_source", "run"]

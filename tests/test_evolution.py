@@ -35,12 +35,12 @@ from helpers import (
 
 from coevolve.body import ROBOTS, make_body
 from coevolve.brain import Network
-from coevolve.config import plain
+from coevolve.config import plain, settings_from
 from coevolve.evolution import engine
 from coevolve.evolution.engine import Evolution
 from coevolve.evolution.seeds import Purpose, run_stream, seed_for
 from coevolve.records import GENERATION_COLUMNS, VARIATION_COLUMNS, WALL_CLOCK_COLUMNS, RunRecorder
-from coevolve.runner import RunError, load_source, settings_from
+from coevolve.runner import RunError, load_source
 
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
 # the columns docs/run-directory.md promises (more may be added)
