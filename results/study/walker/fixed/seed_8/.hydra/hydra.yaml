@@ -140,11 +140,11 @@ hydra:
     - condition=fixed
     - seed=8
     - budget=study
-    - budget.steps=2000000
+    - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=2000000,budget=study,condition=fixed,robot=walker,seed=8
+    override_dirname: budget.steps=5000000,budget=study,condition=fixed,robot=walker,seed=8
     id: coevolve_8
     num: 8
     config_name: config
