@@ -24,7 +24,7 @@ condition:
   source_sweep: null
 budget:
   name: study
-  steps: 2000000
+  steps: 5000000
 seed: 0
 seeding: independent
 evaluation:
