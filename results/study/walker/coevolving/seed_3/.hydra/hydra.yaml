@@ -2,10 +2,21 @@ hydra:
   run:
     dir: outputs/${budget.name}/${robot.name}/${condition.name}/seed_${seed}
   sweep:
-    dir: /work/main/results/decay/l2
+    dir: /work/main/results/study
     subdir: ${robot.name}/${condition.name}/seed_${seed}
   launcher:
-    _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
+    _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
+    n_jobs: ${coevolve_jobs:}
+    backend: null
+    prefer: processes
+    require: null
+    verbose: 0
+    timeout: null
+    pre_dispatch: 2*n_jobs
+    batch_size: auto
+    temp_folder: null
+    max_nbytes: null
+    mmap_mode: r
   sweeper:
     _target_: hydra._internal.core_plugins.basic_sweeper.BasicSweeper
     max_batch_size: null
@@ -121,22 +132,21 @@ hydra:
   output_subdir: null
   overrides:
     hydra:
-    - hydra.sweep.dir=/work/main/results/decay/l2
+    - hydra.sweep.dir=/work/main/results/study
+    - hydra/launcher=local
     - hydra.mode=MULTIRUN
     task:
     - robot=walker
     - condition=coevolving
     - seed=3
     - budget=study
-    - budget.steps=2000000
-    - es.decay=l2
-    - evaluation.workers=1
+    - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=2000000,budget=study,condition=coevolving,es.decay=l2,evaluation.workers=1,robot=walker,seed=3
-    id: '8'
-    num: 8
+    override_dirname: budget.steps=5000000,budget=study,condition=coevolving,robot=walker,seed=3
+    id: coevolve_13
+    num: 13
     config_name: config
     env_set: {}
     env_copy: []
@@ -159,7 +169,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/decay/l2/walker/coevolving/seed_3
+    output_dir: /work/main/results/study/walker/coevolving/seed_3
     choices:
       logger: none
       budget: study
@@ -172,6 +182,6 @@ hydra:
       hydra/hydra_help: default
       hydra/help: coevolve
       hydra/sweeper: basic
-      hydra/launcher: basic
+      hydra/launcher: local
       hydra/output: default
   verbose: false

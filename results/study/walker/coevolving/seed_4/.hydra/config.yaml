@@ -24,7 +24,7 @@ condition:
   source_sweep: null
 budget:
   name: study
-  steps: 2000000
+  steps: 5000000
 seed: 4
 seeding: independent
 evaluation:
@@ -69,4 +69,4 @@ run:
 logger:
   name: none
   tracking_uri: null
-  experiment: coevolve-${budget.name}
+  experiment: coevolve-study
