@@ -140,11 +140,11 @@ hydra:
     - condition=coevolving
     - seed=6
     - budget=study
-    - budget.steps=2000000
+    - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=2000000,budget=study,condition=coevolving,robot=walker,seed=6
+    override_dirname: budget.steps=5000000,budget=study,condition=coevolving,robot=walker,seed=6
     id: coevolve_16
     num: 16
     config_name: config

@@ -140,11 +140,11 @@ hydra:
     - condition=coevolving
     - seed=7
     - budget=study
-    - budget.steps=2000000
+    - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=2000000,budget=study,condition=coevolving,robot=walker,seed=7
+    override_dirname: budget.steps=5000000,budget=study,condition=coevolving,robot=walker,seed=7
     id: coevolve_17
     num: 17
     config_name: config

@@ -140,11 +140,11 @@ hydra:
     - condition=coevolving
     - seed=8
     - budget=study
-    - budget.steps=2000000
+    - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=2000000,budget=study,condition=coevolving,robot=walker,seed=8
+    override_dirname: budget.steps=5000000,budget=study,condition=coevolving,robot=walker,seed=8
     id: coevolve_18
     num: 18
     config_name: config
