@@ -137,14 +137,15 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - robot=walker
-    - condition=fixed,coevolving
+    - condition=pre_evolved
+    - condition.source_sweep=/work/main/results/study
     - seed=range(10)
     - budget=study
     - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=5000000,budget=study,condition=fixed,coevolving,robot=walker,seed=range(10)
+    override_dirname: budget.steps=5000000,budget=study,condition.source_sweep=/work/main/results/study,condition=pre_evolved,robot=walker,seed=range(10)
     id: ???
     num: ???
     config_name: config
@@ -173,7 +174,7 @@ hydra:
     choices:
       logger: none
       budget: study
-      condition: fixed
+      condition: pre_evolved
       robot: walker
       hydra/env: default
       hydra/callbacks: null
@@ -206,9 +207,9 @@ robot:
   floor_penalty: 0.0
   energy_coef: 0.0
 condition:
-  name: fixed
+  name: pre_evolved
   source: null
-  source_sweep: null
+  source_sweep: /work/main/results/study
 budget:
   name: study
   steps: 5000000
