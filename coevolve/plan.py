@@ -29,6 +29,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from coevolve import throughput
 from coevolve.config import available_cores, plain, register, typed, validate
+from coevolve.sweep import expand
 from coevolve.throughput import Speed, Throughput
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -89,17 +90,6 @@ def makespan(durations: Sequence[float], slots: int) -> float:
 
 
 # ------------------------------------------------------------------------------ the jobs
-def expand(overrides: Sequence[str]) -> list[list[str]]:
-    """The sweep's jobs, each as its list of overrides, in launch order (Hydra's basic sweeper,
-    which the local and Slurm launchers are handed their jobs by)."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    parsed = OverridesParser.create().parse_overrides(list(overrides))
-    (batch,) = BasicSweeper.split_arguments(parsed, None)
-    return batch
-
-
 def _is_hydra(override: str) -> bool:
     return override.lstrip("+~").startswith(("hydra.", "hydra/"))
 

@@ -680,6 +680,21 @@ def find_runs(dirs: Iterable[str | Path]) -> list[Path]:
     return found
 
 
+def locked_dirs(top: Path) -> list[Path]:
+    """The directories under `top` (itself included) that are not run directories and that
+    this process cannot write: a new run directory could not be made in them."""
+    if not Path(top).is_dir():
+        return []
+    locked = []
+    for root, subdirs, files in os.walk(top):
+        subdirs[:] = sorted(d for d in subdirs if not d.startswith("."))
+        if GENERATIONS in files or PROVENANCE in files:
+            subdirs[:] = []  # a run directory: the run layer says when it cannot be written
+        elif not os.access(root, os.W_OK):
+            locked.append(Path(root))
+    return locked
+
+
 # ------------------------------------------------------------------------------ sweep jobs
 def write_job(sweep_dir: Path, record: dict[str, Any]) -> None:
     """What one job of a sweep command did, in <sweep dir>/.jobs/<job number>.json."""

@@ -200,7 +200,7 @@ def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict
     """The jobs of the sweep's latest command (Hydra's multirun.yaml) that have no run directory
     yet, with their budgets (each job composed as the sweep composes it); and the budget the
     command gives each run that exists (a larger one extends it)."""
-    from coevolve import plan
+    from coevolve import plan, sweep
 
     found = rundir.read_sweep_task(sweep_dir)
     if found is None or found[1] != rundir.DEFAULT_SUBDIR:
@@ -208,7 +208,7 @@ def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict
     task = [o for o in found[0] if not o.lstrip("+~").startswith(("hydra.", "hydra/"))]
     jobs = plan.sweep_jobs(task, None).jobs
     out, budgets = [], {}
-    for overrides, job in zip(plan.expand(task), jobs, strict=True):
+    for overrides, job in zip(sweep.expand(task), jobs, strict=True):
         given = dict(o.split("=", 1) for o in overrides if "=" in o)
         seed = int(given.get("seed", 0))
         path = Path(sweep_dir) / job.robot / job.condition / f"seed_{seed}"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import atexit
 import logging
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +100,49 @@ def summarise(sweep_dir: Path, jobs: list[dict[str, Any]] | None = None,
     return "\n".join(lines), failed_jobs if jobs is not None else failed_runs
 
 
+def expand(overrides: Sequence[str]) -> list[list[str]]:
+    """The sweep's jobs, each as its list of overrides, in launch order (Hydra's basic sweeper,
+    which the local and Slurm launchers are handed their jobs by)."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_overrides(list(overrides))
+    (batch,) = BasicSweeper.split_arguments(parsed, None)
+    return batch
+
+
+def refuse_locked_parents(config: DictConfig) -> None:
+    """Refuse, before any job starts, a sweep with a job whose run directory would have to be
+    made inside a directory that cannot be written. Hydra's launchers make a job's directory
+    before any of coevolve's code runs, so such a job would otherwise stop the whole sweep with
+    a traceback, part-way. (A job whose own directory exists but cannot be written fails alone,
+    in the run layer.) Jobs are composed only when such a directory exists."""
+    sweep_dir = Path(config.hydra.sweep.dir)
+    if not rundir.locked_dirs(sweep_dir):
+        return
+    from hydra.core.global_hydra import GlobalHydra
+
+    params = [f"{k}={v}" for k, v in (config.hydra.sweeper.get("params") or {}).items()]
+    try:
+        jobs = expand([*params, *config.hydra.overrides.task])
+    except Exception:  # noqa: BLE001 - not the basic sweeper's syntax: its own sweeper decides
+        return
+    loader = GlobalHydra.instance().config_loader()
+    blocked: dict[Path, list[Path]] = {}
+    for job in jobs:
+        job_cfg = loader.load_sweep_config(master_config=config, sweep_overrides=job)
+        run_dir = Path(job_cfg.hydra.sweep.dir) / str(job_cfg.hydra.sweep.subdir)
+        where = None if run_dir.exists() else rundir.unwritable(run_dir)
+        if where is not None:
+            blocked.setdefault(where, []).append(run_dir)
+    if blocked:
+        where, runs = next(iter(blocked.items()))
+        count = sum(len(r) for r in blocked.values())
+        raise SystemExit(f"coevolve: {rundir.unwritable_message(runs[0], where)}; {count} of "
+                         f"the sweep's {len(jobs)} jobs would make their run directory there, "
+                         "so no job was started")
+
+
 class SweepSummary(Callback):
     """Hydra callback: each job records what it did; after a multirun, print the summary and
     exit 1 if a job failed. A sweep that stops early (a Slurm job killed, Ctrl-C) still prints
@@ -108,6 +152,7 @@ class SweepSummary(Callback):
         self.sweep_dir: Path | None = None
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        refuse_locked_parents(config)
         self.sweep_dir = Path(config.hydra.sweep.dir)
         rundir.clear_jobs(self.sweep_dir)  # a previous command's records
         # the summary on the way out reads CSVs with pandas, which starts a thread pool module

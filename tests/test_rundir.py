@@ -201,6 +201,39 @@ def test_a_job_that_cannot_write_its_directory_fails_alone(launcher, tmp_path):
     assert load_json(blocked.parent / "seed_2" / PROVENANCE)["status"] == "finished"
 
 
+@pytest.mark.parametrize("launcher", ["basic", "local"])
+def test_a_sweep_with_a_locked_parent_is_refused_before_any_job(launcher, tmp_path):
+    """Hydra's launchers make a job's directory before coevolve's code runs: a job whose
+    directory would go inside a locked one used to stop the sweep part-way with a traceback."""
+    sweep_dir = tmp_path / "multirun"
+    locked = sweep_dir / "walker" / "fixed"
+    locked.mkdir(parents=True)
+    choose = ["hydra/launcher=local"] if launcher == "local" else []
+    with immutable(locked):
+        done = subprocess.run(
+            [sys.executable, "-m", "coevolve", "-m", *choose, "robot=walker",
+             "condition=coevolving,fixed", "seed=1,2", "budget.steps=500", *SMALL,
+             f"hydra.sweep.dir={sweep_dir}"],
+            cwd=tmp_path, env=cli_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, output(done)[-3000:]
+    line = one_error_line(done.stderr)
+    assert line.startswith(f"coevolve: {locked / 'seed_1'}: cannot be written ({locked})")
+    assert line.endswith("2 of the sweep's 4 jobs would make their run directory there, so no "
+                         "job was started")
+    assert sorted(sweep_dir.rglob("*")) == [sweep_dir / "walker", locked]  # co-evolving too
+    # run directories already there (a finished study locked against change) are not refused:
+    # each job is left to the run layer, which says what it can of its own directory
+    for seed in (1, 2):
+        (locked / f"seed_{seed}").mkdir()
+    with immutable(locked):
+        done = subprocess.run(
+            [sys.executable, "-m", "coevolve", "-m", *choose, "robot=walker", "condition=fixed",
+             "seed=1,2", "budget.steps=500", *SMALL, f"hydra.sweep.dir={sweep_dir}"],
+            cwd=tmp_path, env=cli_env(), capture_output=True, text=True, timeout=300)
+    assert "2 jobs: 2 failed" in done.stdout, output(done)[-3000:]
+    assert f"FAILED walker/fixed/seed_2: RunError: {locked / 'seed_2'}: cannot be" in done.stdout
+
+
 # ------------------------------------------------------------- 4. a refused directory
 def snapshot(root: Path) -> dict[str, tuple[int, bytes | None]]:
     """Every file and directory under root (root too): modification time and bytes."""
