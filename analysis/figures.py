@@ -136,6 +136,15 @@ def _n_text(frame: pd.DataFrame, robot: str, condition: str) -> str:
     return f"{label(condition)} n = {n_max}{tail}"
 
 
+def _runs_per_group(ctx: Context, frame: pd.DataFrame, panels: list[str],
+                    conditions: list[str], what: str) -> str:
+    """A caption's 'walker: fixed n = 10, co-evolving n = 10; cheetah: ...'."""
+    return "; ".join(
+        f"{robot}: " + ", ".join(_n_text(frame, robot, c) for c in conditions
+                                 if ctx.availability(robot, c, what) is None)
+        for robot in panels)
+
+
 def legend_text(frame: pd.DataFrame, robot: str, condition: str) -> str:
     """A panel's legend entry, so a figure read alone says its sample sizes: 'co-evolving
     (n = 20)', or 'co-evolving (n = 20, 12 at the end)' where runs end early."""
@@ -186,12 +195,7 @@ def curve_figure(
             _legend(ax, "lower right")
         axes[0][0].set_ylabel(Y_LABEL)
         result.paths = _save(fig, out, key)
-    counts = "; ".join(
-        f"{robot}: " + ", ".join(
-            _n_text(frame, robot, c) for c in conditions if ctx.availability(robot, c) is None
-        )
-        for robot in panels
-    )
+    counts = _runs_per_group(ctx, frame, panels, conditions, "curves")
     result.caption = (
         f"{what} Line: mean across runs; shaded: {ci_text(ctx)}. Runs per group: {counts}."
     )
@@ -244,15 +248,8 @@ def figure3(ctx: Context, out: Path) -> FigureResult:
                 if j == 0:
                     ax.set_ylabel(f"{kind} variation")
         result.paths = _save(fig, out, key)
-    counts = "; ".join(
-        f"{robot}: "
-        + ", ".join(
-            _n_text(vc[vc["kind"] == "control"], robot, c)
-            for c in ["fixed", "coevolving"]
-            if ctx.availability(robot, c, "variation") is None
-        )
-        for robot in panels
-    )
+    counts = _runs_per_group(ctx, vc[vc["kind"] == "control"], panels, ["fixed", "coevolving"],
+                             "variation")
     result.caption = (
         "Mean absolute change of the control (top) and body (bottom) genes between the current "
         "and the previous best individual, recorded every 1e5 steps and averaged within each grid "
