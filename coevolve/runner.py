@@ -77,6 +77,24 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
             "physical": body["physical"], "commit": (prov.get("git") or {}).get("commit")}
 
 
+# what a pre-evolved run keeps of its source in provenance.json: the body itself included
+SOURCE_KEYS = ("dir", "commit", "squash", "genes")
+
+
+def frozen_body(cfg: dict[str, Any], prov: dict[str, Any]) -> dict[str, Any] | None:
+    """A pre-evolved run's body: read from its source when the run starts, then kept in the
+    run's provenance.json, so a resumed or extended run keeps the body it started with (a source
+    extended since has another best body) and no longer needs its source. A run recorded before
+    the body was kept reads it from its source, as it did, and keeps it from then on."""
+    found = source_dir(cfg)
+    if found is None:
+        return None
+    kept = prov.get("source") or {}
+    if kept.get("genes") is not None:
+        return kept
+    return load_source(found[0], cfg, found[1])
+
+
 # ---------------------------------------------------------------------------------- the run
 # how far a run goes, not what it computes: a larger budget extends the same run
 BUDGET_KEYS = ("budget.steps", "budget.name")
@@ -259,10 +277,9 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
     rundir.write_provenance(run_dir, prov)
     try:
         # inside the try: a bad pre-evolved source marks this run failed, named in the summary
-        found = source_dir(resolved)
-        source = load_source(found[0], resolved, found[1]) if found is not None else None
+        source = frozen_body(resolved, prov)
         if source is not None:
-            prov["source"] = {k: source[k] for k in ("dir", "commit", "squash")}
+            prov["source"] = {k: source[k] for k in SOURCE_KEYS}
             rundir.write_provenance(run_dir, prov)
             if source["squash"] != resolved["body"]["squash"]:
                 log.info("the body is squashed with %s, as in its source %s (body.squash=%s "

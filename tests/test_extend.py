@@ -139,6 +139,30 @@ def test_an_interrupted_run_resumed_with_a_larger_budget_equals_a_run_to_it(to_2
     assert not (run_dir / "final_history.json").exists()  # it had no final to keep
 
 
+def test_a_pre_evolved_run_keeps_its_body_when_its_source_grows(to_n, tmp_path):
+    """The body is frozen for the whole run: a resumed or extended pre-evolved run used to
+    re-read its source's best body, which changes when the source is extended."""
+    source, as_it_was = tmp_path / "source", tmp_path / "source_at_n"
+    shutil.copytree(to_n, source)
+    shutil.copytree(to_n, as_it_was)
+    pre = [o for o in RUN if not o.startswith("condition=")] + ["condition=pre_evolved"]
+    run_dir = tmp_path / "pre"
+    done = run_cli(run_dir, [*pre, f"condition.source={source}", f"budget.steps={N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    done = run_cli(source, [*RUN, f"budget.steps={10 * N}"])  # the source goes on
+    assert done.returncode == 0, output(done)[-3000:]
+    body_then = load_json(as_it_was / "best_body.json")["genes"]
+    assert load_json(source / "best_body.json")["genes"] != body_then  # else nothing to catch
+
+    done = run_cli(run_dir, [*pre, f"condition.source={source}", f"budget.steps={2 * N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    reference = tmp_path / "reference"  # a run to 2N from the body the run started with
+    done = run_cli(reference, [*pre, f"condition.source={as_it_was}", f"budget.steps={2 * N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    assert_same_results(run_dir, reference)
+    assert load_json(run_dir / "provenance.json")["source"]["genes"] == body_then
+
+
 def test_a_budget_below_what_the_run_has_done_is_refused_and_nothing_is_touched(to_n, tmp_path):
     run_dir = tmp_path / "run"
     shutil.copytree(to_n, run_dir)
