@@ -84,17 +84,17 @@ def at_milestone(milestone: float, prov: dict[str, Any], done: dict[str, Any] | 
     """The run as it stood when it finished the budget `milestone` (`done`: the re-test made
     then), even if it has been extended since (its rows up to then never change:
     docs/running.md): (status, reason, the re-test, the rows up to then, the variation records
-    up to then)."""
+    up to then). A run that had not finished the milestone is cut at it: its rows past the
+    milestone are not the run as it stood then."""
+    def upto(table: pd.DataFrame | None, steps: float) -> pd.DataFrame | None:
+        return None if table is None else table[table["steps"] <= steps].reset_index(drop=True)
+
     if done is None:
         steps = prov.get("steps_done", "?")
         return (UNFINISHED, f"not finished at the {milestone:,.0f}-step milestone (status "
-                f"{prov.get('status')!r}, {steps} steps)", None, gens, var)
-
-    def upto(table: pd.DataFrame | None) -> pd.DataFrame | None:
-        return (None if table is None
-                else table[table["steps"] <= done["steps"]].reset_index(drop=True))
-
-    return FINISHED, None, done, upto(gens), upto(var)
+                f"{prov.get('status')!r}, {steps} steps)", None, upto(gens, milestone),
+                upto(var, milestone))
+    return FINISHED, None, done, upto(gens, done["steps"]), upto(var, done["steps"])
 
 
 def read_run(path: Path, run_id: int, problems: list[str], milestone: float | None = None):
@@ -117,7 +117,6 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
     own += [f"{path}: {d}; left out (which is it?)" for d in disagreements]
     if gens is not None and "best_post_eval" not in gens.columns:
         own.append(f"{path / rundir.GENERATIONS}: has no column best_post_eval")
-    problems += own
 
     robot = cfg.get("robot.name", prov.get("robot"))
     condition = cfg.get("condition.name", prov.get("condition"))
@@ -148,6 +147,11 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
 
     if gens is not None and (not len(gens) or "best_post_eval" not in gens.columns):
         gens = None
+    problems += own
+    steps_done = prov.get("steps_done")
+    if milestone is not None:  # as it stood at the milestone
+        steps_done = (final or {}).get("steps") or (0 if gens is None
+                                                    else int(gens["steps"].iloc[-1]))
     if gens is None and status == FINISHED and not own:
         problems.append(f"{path}: finished but has no generations.csv rows")
 
@@ -165,8 +169,7 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
         "commit": git.get("commit"),
         "dirty": git.get("dirty"),
         "budget_steps": None if budget is None else float(budget),
-        "steps_done": (final or {}).get("steps") if milestone is not None and final
-        else prov.get("steps_done"),
+        "steps_done": steps_done,
         "n_generations": 0 if gens is None else len(gens),
         "first_steps": np.nan if gens is None else float(gens["steps"].iloc[0]),
         "last_steps": np.nan if gens is None else float(gens["steps"].iloc[-1]),

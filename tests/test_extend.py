@@ -120,10 +120,22 @@ def test_the_analysis_at_a_milestone_is_the_analysis_before_the_extension(to_n, 
     shown = {w: pd.read_csv(tmp_path / f"show_{w}" / "episodes.csv").drop(columns="path")
              for w in ("after", "before")}
     assert shown["after"].equals(shown["before"]) and shown["after"]["matches_final_json"].all()
-    # a milestone the run never finished leaves it out, saying why
-    runs = load.load([tmp_path / "after"], 1.5 * N).runs
+    # a milestone the run never finished leaves it out, saying why, and cut at the milestone:
+    # its rows, steps and wall clock past it are not the run as it stood then
+    data = load.load([tmp_path / "after"], 1.5 * N)
+    runs = data.runs
     assert runs["status"].tolist() == ["unfinished"]
     assert "not finished at the 2,250-step milestone" in runs["reason"].iloc[0]
+    rows = generations(extended)
+    upto = [float(r["steps"]) for r in rows if float(r["steps"]) <= 1.5 * N]
+    assert data.generations["steps"].tolist() == upto and len(upto) < len(rows)
+    assert runs["steps_done"].iloc[0] == upto[-1] and runs["last_steps"].iloc[0] == upto[-1]
+    assert (data.variation["steps"] <= 1.5 * N).all()
+    # a damaged record of the milestone leaves the run out and is said among the problems
+    (extended / "final_history.json").write_text("[{")
+    data = load.load([tmp_path / "after"], N)
+    assert data.runs["problem"].str.contains("final_history.json").all()
+    assert any("final_history.json" in p for p in data.problems)
 
 
 def test_an_interrupted_run_resumed_with_a_larger_budget_equals_a_run_to_it(to_2n, tmp_path):
