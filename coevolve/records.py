@@ -79,3 +79,24 @@ class RunRecorder:
         if final not in history:
             rundir.write_json(Path(run_dir) / FINAL_HISTORY, [*history, final])
         path.unlink()
+
+    @staticmethod
+    def reinstate_final_in(run_dir: Path, budget: int, steps: int) -> dict[str, object] | None:
+        """A run back at a budget it had finished, with no generation since (an extension
+        stopped before its first new generation, then the earlier command again): that
+        budget's re-test returns from final_history.json to final.json, and the run is as it
+        was before the extension began. None when the history has no re-test of this budget
+        ending at `steps`."""
+        history = rundir.read_final_history(run_dir)
+        at = [i for i, f in enumerate(history)
+              if f.get("budget_steps") == budget and f.get("steps") == steps]
+        if not at:
+            return None
+        final = history[at[-1]]
+        rundir.write_json(Path(run_dir) / FINAL, final)
+        rest = history[:at[-1]] + history[at[-1] + 1:]
+        if rest:
+            rundir.write_json(Path(run_dir) / FINAL_HISTORY, rest)
+        else:
+            (Path(run_dir) / FINAL_HISTORY).unlink()
+        return final

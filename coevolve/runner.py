@@ -290,10 +290,14 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
                                dict(settings.body_options))
         with tracking.tracked(resolved, run_dir, recorder) as recorder:  # logger=none: as it is
             final = Evolution(settings, run_dir, recorder).run()
-        if final is None:  # the checkpoint says finished: killed before provenance said so
-            final = rundir.read_final(run_dir)
+        if final is None:  # the checkpoint says finished: killed before provenance said so,
+            # or back at a budget it had finished when an extension began
+            final = rundir.read_final(run_dir) or RunRecorder.reinstate_final_in(
+                run_dir, resolved["budget"]["steps"], _steps_done(run_dir))
             if final is None:
-                raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing")
+                raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing "
+                               f"(nor has {rundir.FINAL_HISTORY} a re-test of this budget); "
+                               "restore final.json from a copy")
     except BaseException as err:
         error = f"{type(err).__name__}: {err}"
         if not isinstance(err, Exception):  # Ctrl-C, or submitit requeuing a timed-out job

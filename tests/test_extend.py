@@ -5,6 +5,7 @@ across an extension."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -173,6 +174,29 @@ def test_a_pre_evolved_run_keeps_its_body_when_its_source_grows(to_n, tmp_path):
     assert done.returncode == 0, output(done)[-3000:]
     assert_same_results(run_dir, reference)
     assert load_json(run_dir / "provenance.json")["source"]["genes"] == body_then
+
+
+@pytest.mark.parametrize("stopped", ["before provenance said so", "before its first generation"])
+def test_an_extension_stopped_early_lets_the_earlier_command_finish_the_run_again(
+        stopped, to_n, tmp_path):
+    """An extension moves final.json into final_history.json before its first new generation;
+    stopped there, the run's earlier command used to fail ("final.json is missing")."""
+    from coevolve.records import RunRecorder
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(to_n, run_dir)
+    RunRecorder.supersede_final_in(run_dir)  # the extension's first step, then a kill
+    if stopped == "before its first generation":  # provenance already says the larger budget
+        prov = load_json(run_dir / "provenance.json")
+        prov |= {"status": "failed", "budget_steps": 2 * N,
+                 "error": "interrupted (KeyboardInterrupt: ); the same command resumes it"}
+        (run_dir / "provenance.json").write_text(json.dumps(prov))
+    done = run_cli(run_dir, [*RUN, f"budget.steps={N}"])
+    assert done.returncode == 0, output(done)[-3000:]
+    assert_same_results(run_dir, to_n)
+    assert not (run_dir / "final_history.json").exists()
+    prov = load_json(run_dir / "provenance.json")
+    assert (prov["status"], prov["budget_steps"]) == ("finished", N)
 
 
 def test_a_budget_below_what_the_run_has_done_is_refused_and_nothing_is_touched(to_n, tmp_path):
