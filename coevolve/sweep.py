@@ -130,8 +130,11 @@ def refuse_locked_parents(config: DictConfig) -> None:
     loader = GlobalHydra.instance().config_loader()
     blocked: dict[Path, list[Path]] = {}
     for job in jobs:
-        job_cfg = loader.load_sweep_config(master_config=config, sweep_overrides=job)
-        run_dir = Path(job_cfg.hydra.sweep.dir) / str(job_cfg.hydra.sweep.subdir)
+        try:
+            job_cfg = loader.load_sweep_config(master_config=config, sweep_overrides=job)
+            run_dir = Path(job_cfg.hydra.sweep.dir) / str(job_cfg.hydra.sweep.subdir)
+        except Exception:  # noqa: BLE001 - placed by what only the launcher knows (job.num)
+            continue
         where = None if run_dir.exists() else rundir.unwritable(run_dir)
         if where is not None:
             blocked.setdefault(where, []).append(run_dir)

@@ -232,6 +232,16 @@ def test_a_sweep_with_a_locked_parent_is_refused_before_any_job(launcher, tmp_pa
             cwd=tmp_path, env=cli_env(), capture_output=True, text=True, timeout=300)
     assert "2 jobs: 2 failed" in done.stdout, output(done)[-3000:]
     assert f"FAILED walker/fixed/seed_2: RunError: {locked / 'seed_2'}: cannot be" in done.stdout
+    # jobs placed by what only the launcher knows (the job number) are not checked, and the
+    # sweep runs as Hydra would run it
+    with immutable(locked):
+        done = subprocess.run(
+            [sys.executable, "-m", "coevolve", "-m", *choose, "robot=walker", "condition=fixed",
+             "seed=1,2", "budget.steps=300", *SMALL, f"hydra.sweep.dir={sweep_dir}",
+             "hydra.sweep.subdir=job_${hydra.job.num}"],
+            cwd=tmp_path, env=cli_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "2 jobs: 2 ran" in done.stdout, output(done)[-3000:]
+    assert "Callback SweepSummary.on_multirun_start raised" not in done.stderr
 
 
 # ------------------------------------------------------------- 4. a refused directory
