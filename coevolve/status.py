@@ -221,11 +221,13 @@ def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict
 
 
 def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:
-    """A run that stopped (finished or interrupted) below the budget its sweep's latest command
-    gives it is still to do: that command extends it (docs/running.md, "Runs that grow")."""
+    """A run that stopped (finished, interrupted, or failed: a Ctrl-C'd or requeued job is
+    recorded failed) below the budget its sweep's latest command gives it is still to do: that
+    command extends it (docs/running.md, "Runs that grow")."""
     for r in runs:
         target = budgets.get(r.path.resolve())
-        if r.state in (FINISHED, INTERRUPTED) and target and r.budget and target > r.budget:
+        if (r.state in (FINISHED, INTERRUPTED, FAILED) and target and r.budget
+                and target > r.budget):
             r.notes.append(f"the sweep extends it from {r.budget:,} to {target:,} steps")
             r.state = PENDING if r.state == FINISHED else r.state
             r.budget = target

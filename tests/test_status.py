@@ -103,11 +103,17 @@ def test_jobs_not_started_are_pending_and_other_configs_are_marked(tmp_path):
     task = (sweep / "multirun.yaml").read_text()
     assert "budget.steps=300" in task
     (sweep / "multirun.yaml").write_text(task.replace("budget.steps=300", "budget.steps=900"))
+    stopped = sweep / "walker" / "fixed" / "seed_1"  # a Ctrl-C'd job is recorded as failed
+    prov = json.loads((stopped / "provenance.json").read_text())
+    prov |= {"status": "failed", "error": "interrupted (KeyboardInterrupt: ); the same command "
+             "resumes it"}
+    (stopped / "provenance.json").write_text(json.dumps(prov))
     shown = subprocess.run([sys.executable, "-m", "coevolve.status", str(sweep)], cwd=ROOT,
                            env=cli_env(), capture_output=True, text=True, timeout=120)
     text = shown.stdout
     assert _row(text, 0).split()[3] == "pending" and _row(text, 0).split()[5] == "900"
     assert "the sweep extends it from 300 to 900 steps" in _row(text, 0)
+    assert _row(text, 1).split()[3] == "failed" and _row(text, 1).split()[5] == "900"
     assert _row(text, 9).split()[3] == "finished"  # not one of the command's jobs
     assert "all 4 runs finished" not in text and "steps to go" in text
 
