@@ -25,7 +25,7 @@ from coevolve import numerics, rundir
 from coevolve.evolution.engine import Individual
 from coevolve.evolution.evaluation import Evaluator
 from coevolve.evolution.seeds import Purpose, seed_for
-from coevolve.render import Run, load_run, render_episode, save_gif
+from coevolve.render import RenderError, Run, load_run, render_episode, save_gif
 
 from . import load
 from .figures import label, robot_label
@@ -169,7 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MovedOn as err:
         print(f"analysis.showcase: {err}")
         return 0
-    except (FileNotFoundError, rundir.RunDirError) as err:
+    except (FileNotFoundError, rundir.RunDirError, RenderError) as err:
         print(f"analysis.showcase: {err}", file=sys.stderr)
         return 2
     if episodes.empty:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import stat
 from pathlib import Path
 
@@ -365,6 +366,18 @@ def test_showcase_replays_every_retest_and_draws_the_best_run(sweep, tmp_path):
     assert f"drawn: episode {int(typical['episode'])}: {int(typical['steps'])} steps" in text
     assert len(frames) == -(-int(typical["steps"]) // showcase.GIF_EVERY) or \
         len(frames) == int(typical["steps"]) // showcase.GIF_EVERY + 1
+
+
+def test_showcase_of_a_damaged_best_individual_is_one_line(sweep, tmp_path, capsys):
+    from analysis import showcase
+
+    damaged = tmp_path / "s"
+    shutil.copytree(sweep, damaged)
+    best = damaged / "walker" / "coevolving" / "seed_1" / "best.npz"
+    best.write_bytes(best.read_bytes()[:100])
+    assert showcase.main([str(damaged), "--out", str(tmp_path / "show")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"analysis.showcase: {best}: damaged") and "\n" not in err
 
 
 def test_a_body_newer_than_the_rows_analysed_is_left_out_with_a_note(sweep):
