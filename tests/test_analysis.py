@@ -658,6 +658,17 @@ def test_a_run_without_change_in_the_middle_third_is_counted_not_dropped(tmp_pat
         "walker: body parameters of co-evolving runs keep changing at an almost constant rate",
         "observed"]
     assert "3 of 3 runs still changing; 1 left out: no change in the middle third" in observed
+    # no run with a ratio: the claim is still there, saying why it cannot be tested
+    for seed in range(1, 4):
+        path = tmp_path / "walker" / "coevolving" / f"seed_{seed}" / "variation.csv"
+        var = pd.read_csv(path)
+        var.loc[middle, ["control_variation", "body_variation"]] = 0.0
+        var.to_csv(path, index=False)
+    ctx = compute(load.load([tmp_path]), Options(resamples=500, curve_resamples=50))
+    row = claims_table(ctx).set_index("claim").loc[
+        "walker: body parameters of co-evolving runs keep changing at an almost constant rate"]
+    assert row["verdict"] == "not significant at this scale"
+    assert "undefined in all 4 runs (no change in the middle third" in row["observed"]
 
 
 # ------------------------------------------------------- issue 9: what analysis must not hide
