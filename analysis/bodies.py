@@ -19,6 +19,7 @@ import pandas as pd
 
 from coevolve import rundir
 
+from . import load
 from .context import Context, FigureResult
 from .figures import DPI, register_figure, robot_label
 
@@ -41,12 +42,13 @@ def _body_options(row: pd.Series) -> dict[str, float]:
     return out
 
 
-def _read_best(path: Path) -> tuple[np.ndarray, float, str | None] | None:
-    """(body genes, post-evaluation, squash) of a run's best individual, or None."""
-    best = rundir.read_best(path)
+def _read_best(row: pd.Series) -> tuple[np.ndarray, float, str | None] | None:
+    """(body genes, post-evaluation, squash) of the best individual of a run's analysed rows,
+    or None (load.analysed_best: raises when it is damaged or a later one)."""
+    best = load.analysed_best(row)
     if best is None:
         return None
-    squash = (rundir.read_best_body(path) or {}).get("squash")
+    squash = (rundir.read_best_body(Path(row["best_dir"] or row["path"])) or {}).get("squash")
     return np.array(best["body_genes"], dtype=float), float(best["post_eval"]), squash
 
 
@@ -70,19 +72,17 @@ def _entries(ctx: Context, robot: str, notes: list[str]) -> list[dict[str, Any]]
     out, without = [], 0
     for _, row in inc.iterrows():
         try:
-            best = _read_best(Path(row["best_dir"] or row["path"]))
+            best = _read_best(row)
         except rundir.RunDirError as exc:
             notes.append(f"{robot}: {exc}")
+            continue
+        except load.LaterBest as exc:
+            notes.append(f"{robot}: {exc}; left out")
             continue
         if best is None:
             without += 1
             continue
         genes, post_eval, squash = best
-        if post_eval != float(row["final_best_post_eval"]):  # e.g. a milestone, extended since
-            notes.append(f"{robot}: {row['path']}: best.npz is a later best individual "
-                         f"(post-evaluation {post_eval:.4g}) than the rows analysed "
-                         f"({row['final_best_post_eval']:.4g}); left out")
-            continue
         squash = squash or row.get("body.squash") or "tanh"
         seed = row["seed"]
         out.append({"seed": None if pd.isna(seed) else int(seed), "post_eval": post_eval,

@@ -132,34 +132,31 @@ def _rate_claims(ctx: Context) -> list[dict]:
             g = everyone[np.isfinite(everyone["ratio"])]
             still = everyone[~np.isfinite(everyone["ratio"])]
             again = int((still["last"] > 0).sum())
-            undefined = (f"; {len(still)} left out: no change in the middle third "
-                         f"({again} of them changing again in the last)" if len(still) else "")
-            claim = (f"{robot}: {kind} parameters of co-evolving runs keep changing at an "
-                     "almost constant rate")
             if g.empty:  # said, not dropped: no run has a ratio to test
-                rows.append({
-                    "robot": robot, "figure": "Fig. 3", "claim": claim,
-                    "observed": (f"last third / middle third of the budget: undefined in all "
-                                 f"{len(still)} runs (no change in the middle third; {again} "
-                                 "of them changing again in the last)"),
-                    "verdict": NOT_SIGNIFICANT, "A12": np.nan, "p_bonferroni": np.nan,
-                    "seeds_needed": np.nan,
-                })
-                continue
-            ci = bootstrap_mean_ci(g["ratio"].to_numpy(), n_resamples=ctx.options.resamples,
-                                   confidence=ctx.options.confidence,
-                                   rng=rng_for(ctx.options.seed, "claims", robot, kind))
-            lo, hi, mean = float(ci.low[0]), float(ci.high[0]), float(ci.mean[0])
-            if not (math.isfinite(lo) and math.isfinite(hi)):
-                lo = hi = mean
-            inside = lo >= 1 / RATE_BAND and hi <= RATE_BAND
-            outside = hi < 1 / RATE_BAND or lo > RATE_BAND
+                observed = (f"last third / middle third of the budget: undefined in all "
+                            f"{len(still)} runs (no change in the middle third; {again} of "
+                            "them changing again in the last)")
+                verdict = NOT_SIGNIFICANT
+            else:
+                ci = bootstrap_mean_ci(g["ratio"].to_numpy(), n_resamples=ctx.options.resamples,
+                                       confidence=ctx.options.confidence,
+                                       rng=rng_for(ctx.options.seed, "claims", robot, kind))
+                lo, hi, mean = float(ci.low[0]), float(ci.high[0]), float(ci.mean[0])
+                if not (math.isfinite(lo) and math.isfinite(hi)):
+                    lo = hi = mean
+                inside = lo >= 1 / RATE_BAND and hi <= RATE_BAND
+                outside = hi < 1 / RATE_BAND or lo > RATE_BAND
+                undefined = (f"; {len(still)} left out: no change in the middle third "
+                             f"({again} of them changing again in the last)" if len(still)
+                             else "")
+                observed = (f"last third / middle third of the budget: {mean:.2f} (90 % CI "
+                            f"{lo:.2f}–{hi:.2f}), {int((g['last'] > 0).sum())} of {len(g)} "
+                            f"runs still changing{undefined}")
+                verdict = SUPPORTED if inside else CONTRADICTED if outside else NOT_SIGNIFICANT
             rows.append({
-                "robot": robot, "figure": "Fig. 3", "claim": claim,
-                "observed": (f"last third / middle third of the budget: {mean:.2f} (90 % CI "
-                             f"{lo:.2f}–{hi:.2f}), {int((g['last'] > 0).sum())} of {len(g)} "
-                             f"runs still changing{undefined}"),
-                "verdict": SUPPORTED if inside else CONTRADICTED if outside else NOT_SIGNIFICANT,
+                "robot": robot, "figure": "Fig. 3", "observed": observed, "verdict": verdict,
+                "claim": f"{robot}: {kind} parameters of co-evolving runs keep changing at an "
+                         "almost constant rate",
                 "A12": np.nan, "p_bonferroni": np.nan, "seeds_needed": np.nan,
             })
     return rows

@@ -185,6 +185,23 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
     return row, cfg, gens, var
 
 
+class LaterBest(ValueError):
+    """best.npz holds a later best individual than the rows analysed: a milestone of a run
+    extended before its best individual of then was kept."""
+
+
+def analysed_best(row: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
+    """The best individual of the rows a run's row analyses: best.npz of its `best_dir` (the
+    run's own, or the milestone's kept copy), None when the run has none. Raises
+    rundir.RunDirError when it is damaged, LaterBest when it is not the rows' best."""
+    best = rundir.read_best(Path(row["best_dir"] or row["path"]))
+    if best is not None and float(best["post_eval"]) != float(row["final_best_post_eval"]):
+        raise LaterBest(f"{row['path']}: best.npz is a later best individual (post-evaluation "
+                        f"{float(best['post_eval']):.4g}) than the rows analysed "
+                        f"({float(row['final_best_post_eval']):.4g})")
+    return best
+
+
 def _as_float(value: Any) -> float:
     try:
         return float(value)

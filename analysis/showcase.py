@@ -63,8 +63,11 @@ def analysed_runs(dirs: Sequence[str | Path], milestone: float | None = None
     for _, r in runs.iterrows():
         run = load_run(r["path"])
         if milestone is not None:
-            best = rundir.read_best(Path(r["best_dir"])) if r["best_dir"] else None
-            if best is None or float(best["post_eval"]) != float(r["final_best_post_eval"]):
+            try:
+                best = load.analysed_best(r) if r["best_dir"] else None
+            except load.LaterBest:
+                best = None
+            if best is None:
                 moved.append(r["path"])
                 continue
             final = rundir.final_at(Path(r["path"]), milestone) or {}

@@ -29,7 +29,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from coevolve import throughput
 from coevolve.config import available_cores, plain, register, typed, validate
-from coevolve.sweep import expand
+from coevolve.sweep import expand, is_hydra_override
 from coevolve.throughput import Speed, Throughput
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -90,10 +90,6 @@ def makespan(durations: Sequence[float], slots: int) -> float:
 
 
 # ------------------------------------------------------------------------------ the jobs
-def _is_hydra(override: str) -> bool:
-    return override.lstrip("+~").startswith(("hydra.", "hydra/"))
-
-
 def sweep_jobs(overrides: Sequence[str], workers: int | None) -> Sweep:
     """Compose and check every job of the sweep. Hydra's own overrides (launcher, sweep dir)
     change where runs go, not what they cost, and are left out; so is the seed, which changes
@@ -101,7 +97,7 @@ def sweep_jobs(overrides: Sequence[str], workers: int | None) -> Sweep:
     from hydra import compose, initialize_config_dir
 
     register()
-    task = [o for o in overrides if not _is_hydra(o)]
+    task = [o for o in overrides if not is_hydra_override(o)]
     composed: dict[tuple[str, ...], Job] = {}
     jobs = []
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):

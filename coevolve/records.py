@@ -92,11 +92,10 @@ class RunRecorder:
               if f.get("budget_steps") == budget and f.get("steps") == steps]
         if not at:
             return None
-        final = history[at[-1]]
+        final = history.pop(at[-1])
         rundir.write_json(Path(run_dir) / FINAL, final)
-        rest = history[:at[-1]] + history[at[-1] + 1:]
-        if rest:
-            rundir.write_json(Path(run_dir) / FINAL_HISTORY, rest)
+        if history:
+            rundir.write_json(Path(run_dir) / FINAL_HISTORY, history)
         else:
             (Path(run_dir) / FINAL_HISTORY).unlink()
         return final

@@ -205,7 +205,7 @@ def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict
     found = rundir.read_sweep_task(sweep_dir)
     if found is None or found[1] != rundir.DEFAULT_SUBDIR:
         return [], {}  # not a sweep, or its jobs are placed where only Hydra knows
-    task = [o for o in found[0] if not o.lstrip("+~").startswith(("hydra.", "hydra/"))]
+    task = [o for o in found[0] if not sweep.is_hydra_override(o)]
     jobs = plan.sweep_jobs(task, None).jobs
     out, budgets = [], {}
     for overrides, job in zip(sweep.expand(task), jobs, strict=True):

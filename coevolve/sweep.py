@@ -111,6 +111,11 @@ def expand(overrides: Sequence[str]) -> list[list[str]]:
     return batch
 
 
+def is_hydra_override(override: str) -> bool:
+    """One of Hydra's own overrides (launcher, sweep dir): where runs go, not what they are."""
+    return override.lstrip("+~").startswith(("hydra.", "hydra/"))
+
+
 def refuse_locked_parents(config: DictConfig) -> None:
     """Refuse, before any job starts, a sweep with a job whose run directory would have to be
     made inside a directory that cannot be written. Hydra's launchers make a job's directory
@@ -128,7 +133,7 @@ def refuse_locked_parents(config: DictConfig) -> None:
     except Exception:  # noqa: BLE001 - not the basic sweeper's syntax: its own sweeper decides
         return
     loader = GlobalHydra.instance().config_loader()
-    blocked: dict[Path, list[Path]] = {}
+    blocked: list[tuple[Path, Path]] = []  # (a job's run directory, what stops it)
     for job in jobs:
         try:
             job_cfg = loader.load_sweep_config(master_config=config, sweep_overrides=job)
@@ -137,13 +142,11 @@ def refuse_locked_parents(config: DictConfig) -> None:
             continue
         where = None if run_dir.exists() else rundir.unwritable(run_dir)
         if where is not None:
-            blocked.setdefault(where, []).append(run_dir)
+            blocked.append((run_dir, where))
     if blocked:
-        where, runs = next(iter(blocked.items()))
-        count = sum(len(r) for r in blocked.values())
-        raise SystemExit(f"coevolve: {rundir.unwritable_message(runs[0], where)}; {count} of "
-                         f"the sweep's {len(jobs)} jobs would make their run directory there, "
-                         "so no job was started")
+        raise SystemExit(f"coevolve: {rundir.unwritable_message(*blocked[0])}; {len(blocked)} "
+                         f"of the sweep's {len(jobs)} jobs would make their run directory "
+                         "there, so no job was started")
 
 
 class SweepSummary(Callback):

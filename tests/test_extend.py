@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from helpers import (
@@ -21,6 +22,7 @@ from helpers import (
     generations,
     kill_group,
     load_json,
+    load_npz,
     output,
     run_cli,
     start_cli,
@@ -121,6 +123,21 @@ def test_the_analysis_at_a_milestone_is_the_analysis_before_the_extension(to_n, 
     shown = {w: pd.read_csv(tmp_path / f"show_{w}" / "episodes.csv").drop(columns="path")
              for w in ("after", "before")}
     assert shown["after"].equals(shown["before"]) and shown["after"]["matches_final_json"].all()
+    # extended before the best individual of then was kept: drawn neither in Figure 5 nor in
+    # the showcase, whose drawings of the milestone stay as they are
+    early = tmp_path / "early" / "walker" / "coevolving" / "seed_5"
+    shutil.copytree(extended, early)
+    shutil.rmtree(early / "milestones")
+    later = load_npz(early / "best.npz")  # as if the extension had found a better individual
+    np.savez(early / "best.npz", **(later | {"post_eval": later["post_eval"] + 1.0}))
+    notes: list[str] = []
+    ctx = compute(load.load([tmp_path / "early"], N), Options(resamples=20, curve_resamples=5,
+                                                             budget=N))
+    assert bodies._entries(ctx, "walker", notes) == []
+    assert "best.npz is a later best individual" in notes[0]
+    kept = tmp_path / "show_early"
+    assert showcase.main([str(tmp_path / "early"), "--out", str(kept), "--budget", str(N)]) == 0
+    assert not kept.exists()
     # a milestone the run never finished leaves it out, saying why, and cut at the milestone:
     # its rows, steps and wall clock past it are not the run as it stood then
     data = load.load([tmp_path / "after"], 1.5 * N)
