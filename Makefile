@@ -68,19 +68,21 @@ study-decay-%:
 		hydra.sweep.dir=$(RESULTS)/decay/$*
 
 STUDY_STEPS ?= 5000000
+# the paper's 20 seeds (seeds 0-9 were the first milestone; 10-19 join them, never more)
+STUDY_SEEDS ?= range(20)
 DECAY := $(shell $(PY) -c "from coevolve.evolution.es import ESSettings; print(ESSettings().decay)" 2>/dev/null)
 
-study: ## study step 2: walker fixed/co-evolving/pre-evolved, seeds 0-9, to STUDY_STEPS (5e6; 2e6 first), then results
+study: ## study step 2: walker fixed/co-evolving/pre-evolved, seeds STUDY_SEEDS (0-19), to STUDY_STEPS (5e6), then results
 	@test -d $(RESULTS)/decay/$(DECAY) || { echo "run make study-decay first"; exit 1; }
 	@# seeds 0-4 of fixed/co-evolving are the decay ablation's runs of the default decay, continued
 	@for c in fixed coevolving; do for s in 0 1 2 3 4; do d=$(RESULTS)/study/walker/$$c/seed_$$s; \
 		test -e $$d || { mkdir -p $$(dirname $$d) && cp -r $(RESULTS)/decay/$(DECAY)/walker/$$c/seed_$$s $$d; }; \
 		done; done
-	$(PY) -m coevolve -m robot=walker condition=fixed,coevolving seed='range(10)' budget=study \
+	$(PY) -m coevolve -m robot=walker condition=fixed,coevolving seed='$(STUDY_SEEDS)' budget=study \
 		budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER)
 	@# pre-evolved bodies come from the co-evolving runs at the study's final budget only
 	if [ $(STUDY_STEPS) -ge 5000000 ]; then $(PY) -m coevolve -m robot=walker condition=pre_evolved \
-		condition.source_sweep=$(RESULTS)/study seed='range(10)' budget=study \
+		condition.source_sweep=$(RESULTS)/study seed='$(STUDY_SEEDS)' budget=study \
 		budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER); fi
 	$(MAKE) results
 
