@@ -38,7 +38,27 @@ def parser() -> argparse.ArgumentParser:
                    "then); runs that have not finished it are left out as unfinished")
     p.add_argument("--alpha", type=float, default=Options.alpha,
                    help="significance level after Bonferroni (default: %(default)s)")
+    p.add_argument("--compare", type=comparisons, default=None, metavar="A:B,...",
+                   help="the comparisons of every robot's Bonferroni family, e.g. "
+                   "coevolving:fixed,coevolving:pre_evolved (default: the paper's for its "
+                   "robots, from the conditions present; every pair for other robots)")
     return p
+
+
+def comparisons(text: str) -> tuple[tuple[str, str], ...]:
+    """'coevolving:fixed,coevolving:pre_evolved' → (('coevolving', 'fixed'), ...)."""
+    pairs = []
+    for item in text.split(","):
+        a, sep, b = item.strip().partition(":")
+        if not sep or not a or not b or ":" in b:
+            raise argparse.ArgumentTypeError(
+                f"{item.strip()!r} is not a comparison CONDITION:CONDITION (e.g. coevolving:fixed)")
+        if a == b:
+            raise argparse.ArgumentTypeError(f"{item.strip()!r} compares {a} with itself")
+        if (a, b) in pairs or (b, a) in pairs:
+            raise argparse.ArgumentTypeError(f"{item.strip()!r} is given twice")
+        pairs.append((a, b))
+    return tuple(pairs)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -49,16 +69,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.grid_points < 1 or (args.grid_step is not None and args.grid_step <= 0):
         print("analysis: --grid-points must be >= 1 and --grid-step > 0", file=sys.stderr)
         return 2
-    from .pipeline import NoRuns, analyse
+    from .pipeline import BadComparison, NoRuns, analyse
 
     options = Options(
         include_unfinished=args.include_unfinished, resamples=args.resamples,
         curve_resamples=args.curve_resamples, seed=args.seed, grid_points=args.grid_points,
-        grid_step=args.grid_step, alpha=args.alpha, budget=args.budget,
+        grid_step=args.grid_step, alpha=args.alpha, budget=args.budget, compare=args.compare,
     )
     try:
         ctx, figures, report = analyse(args.dirs, args.out, options)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, BadComparison) as exc:
         print(f"analysis: {exc}", file=sys.stderr)
         return 2
     except NoRuns as exc:

@@ -1,11 +1,13 @@
 """Figures 5 and 7: the bodies co-evolution found, next to the hand-designed one.
 
-Figure 5 (Walker2D, HalfCheetah) and Figure 7 (the 7- and 13-element chains): per robot, a grid of
-side views. The first picture is the robot's hand-designed (initial) body; then the best body of
-every co-evolving run used, sorted by seed, labelled "seed N · post-eval X" (`best.npz`'s
-`body_genes` and `post_eval`: the run's best individual and its post-evaluation). All of a robot's
-pictures share one scale, so their sizes compare. Bodies are drawn standing as built (joints at 0)
-by `coevolve.render` (PyBullet's software renderer, no display), about 10 ms a body.
+Figure 5 (the robots with a hand-designed bauplan: Walker2D, HalfCheetah) and Figure 7 (those
+whose bauplan evolves: the 7- and 13-element chains), each robot with runs in display order:
+per robot, a grid of side views. The first picture is the robot's hand-designed (initial) body;
+then the best body of every co-evolving run used, sorted by seed, labelled "seed N · post-eval X"
+(`best.npz`'s `body_genes` and `post_eval`: the run's best individual and its post-evaluation).
+All of a robot's pictures share one scale, so their sizes compare. Bodies are drawn standing as
+built (joints at 0) by `coevolve.render` (PyBullet's software renderer, no display), about 10 ms
+a body.
 """
 
 from __future__ import annotations
@@ -21,14 +23,12 @@ from coevolve import rundir
 
 from . import load
 from .context import Context, FigureResult
-from .figures import DPI, register_figure, robot_label
+from .display import robot_display, robot_label
+from .figures import CHAINS, DPI, HAND_DESIGNED, figure_robots, register_figure
 
 CONDITION = "coevolving"
 WIDTH = 1300  # pixels (6.5 in at the figures' 200 dpi): pictures are tiled in rows this wide
 TITLE_POINTS, LABEL_POINTS = 8, 5.5
-#: picture size (pixels) per robot: walkers are tall, chains long
-PIXELS = {"walker": (150, 190), "cheetah": (240, 160), "chain7": (260, 160),
-          "chain13": (300, 160)}
 OPTION_KEYS = ("change_rate", "angle_range", "limit_range", "start_lift")
 
 
@@ -121,7 +121,7 @@ def _pictures(robot: str, entries: list[dict[str, Any]],
         items.append((body, genes))
         seed = "?" if e["seed"] is None else e["seed"]
         labels.append(f"seed {seed} · post-eval {e['post_eval']:.1f}")
-    images = render_bodies(items, PIXELS.get(robot, (240, 160)))
+    images = render_bodies(items, robot_display(robot).picture)
     return list(zip(labels, images, strict=True))
 
 
@@ -187,21 +187,31 @@ def sheet(blocks: list[tuple[str, list[tuple[str, np.ndarray]]]], width: int = W
 
 
 def body_figure(ctx: Context, out: Path, *, key: str, title: str, robots: list[str],
-                what: str) -> FigureResult:
-    """One block per robot with co-evolved bodies: the hand-designed body, then one per run.
+                what: str, nobody: str) -> FigureResult:
+    """One block per robot of `robots` with co-evolved bodies: the hand-designed body, then one
+    per run. A robot whose bodies cannot be drawn (e.g. a plugin's that `coevolve.body` does
+    not know) is a note, not a failed figure. `nobody`: why there is no figure when `robots`
+    is empty.
 
     Drawn straight into pixels (the pictures are pixels already): PNG at the figures' 200 dpi,
     and the same image as PDF."""
     notes: list[str] = []
     result = FigureResult(key=key, title=title)
+    if not robots:
+        result.missing = nobody
+        return result
     blocks, reasons, counts = [], [], []
     for robot in robots:
         entries = _entries(ctx, robot, notes)
         if not entries:
             reasons.append(f"{robot}: {_why_none(ctx, robot)}")
             continue
-        blocks.append((f"{robot_label(robot)} (co-evolving, n = {len(entries)})",
-                       _pictures(robot, entries, notes)))
+        try:
+            pictures = _pictures(robot, entries, notes)
+        except (ValueError, RuntimeError) as exc:  # an unknown body, or coevolve.render's error
+            reasons.append(f"{robot}: its bodies cannot be drawn ({exc})")
+            continue
+        blocks.append((f"{robot_label(robot)} (co-evolving, n = {len(entries)})", pictures))
         counts.append(f"{robot} n = {len(entries)}")
     result.notes = reasons + notes
     if not blocks:
@@ -223,15 +233,16 @@ def body_figure(ctx: Context, out: Path, *, key: str, title: str, robots: list[s
 
 @register_figure
 def figure5(ctx: Context, out: Path) -> FigureResult:
-    """The best co-evolved Walker2D and HalfCheetah bodies."""
+    """The best co-evolved bodies of every robot with a hand-designed bauplan."""
     return body_figure(ctx, out, key="figure5", title="Figure 5: co-evolved bodies",
-                       robots=["walker", "cheetah"],
-                       what="Bodies of the best co-evolved Walker2D and HalfCheetah robots.")
+                       robots=figure_robots(ctx, evolved_bauplan=False), nobody=HAND_DESIGNED,
+                       what="Bodies of the best co-evolved robots with a hand-designed bauplan.")
 
 
 @register_figure
 def figure7(ctx: Context, out: Path) -> FigureResult:
-    """The best co-evolved 7- and 13-element chains."""
+    """The best co-evolved chains: the bauplans evolution found."""
     return body_figure(ctx, out, key="figure7", title="Figure 7: co-evolved chains",
-                       robots=["chain7", "chain13"],
-                       what="Bodies of the best co-evolved 7- and 13-element chains.")
+                       robots=figure_robots(ctx, evolved_bauplan=True), nobody=CHAINS,
+                       what="Bodies of the best co-evolved chains: the bauplans evolution "
+                       "found from a uniform line of identical elements.")

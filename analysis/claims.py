@@ -16,7 +16,9 @@ before any data is seen:
 
 Where a difference is not significant, the seeds per condition that a significant result would
 need at the observed effect follow Noether's (1987) formula for the Mann–Whitney test,
-n = (z₁₋α/2 + z₁₋β)² / (6 (A12 − ½)²) per group (equal groups, power 0.8, α Bonferroni-corrected).
+n = (z₁₋α/2 + z₁₋β)² / (6 (A12 − ½)²) per group (equal groups, power 0.8, α Bonferroni-corrected;
+`stats.seeds_needed`, computed with each comparison). The robust aggregates beside a claim
+(A12's bootstrap CI, each side's interquartile mean) describe it; no verdict depends on them.
 """
 
 from __future__ import annotations
@@ -26,13 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy.stats import norm
 
 from .context import Context
-from .figures import label
+from .display import label, robot_sort_key
 from .stats import bootstrap_mean_ci, rng_for
 
-POWER = 0.8
 RATE_BAND = 1.5  # "roughly constant": within this factor
 SUPPORTED, CONTRADICTED, NOT_SIGNIFICANT = (
     "supported", "contradicted", "not significant at this scale")
@@ -62,18 +62,12 @@ PAPER_CLAIMS = [
 ]
 
 
-def seeds_needed(effect_a12: float, alpha: float, power: float = POWER) -> float:
-    """Runs per condition for a two-sided Mann–Whitney test to detect `effect_a12` (Noether)."""
-    if not math.isfinite(effect_a12) or effect_a12 == 0.5:
-        return math.inf
-    z = norm.ppf(1 - alpha / 2) + norm.ppf(power)
-    return math.ceil(z * z / (6 * (effect_a12 - 0.5) ** 2))
-
-
 def _difference_claims(ctx: Context) -> list[dict]:
     rows = []
     alpha = ctx.options.alpha
     tests = ctx.comparisons[ctx.comparisons["measure"] == "final_best_post_eval"]
+    groups = ctx.groups[ctx.groups["measure"] == "final_best_post_eval"].set_index(
+        ["robot", "condition"])["iqm"] if len(ctx.groups) else pd.Series(dtype=float)
     for claim in PAPER_CLAIMS:
         t = tests[(tests["robot"] == claim.robot) & (tests["a"] == claim.a)
                   & (tests["b"] == claim.b)]
@@ -86,8 +80,6 @@ def _difference_claims(ctx: Context) -> list[dict]:
                        else SUPPORTED if r["A12"] > 0.5 else CONTRADICTED)
         else:
             verdict = CONTRADICTED if significant else SUPPORTED
-        needed = (seeds_needed(float(r["A12"]), alpha / int(r["family_size"]))
-                  if not significant else np.nan)
         direction = ">" if r["A12"] > 0.5 else "<" if r["A12"] < 0.5 else "="
         rows.append({
             "robot": claim.robot, "claim": claim.text, "figure": claim.figure,
@@ -95,7 +87,10 @@ def _difference_claims(ctx: Context) -> list[dict]:
                          f"{r['mean_a']:.4g} vs {r['mean_b']:.4g}, A12 = {r['A12']:.2f}, "
                          f"Bonferroni p = {r['p_bonferroni']:.2g}, n = {r['n_a']} + {r['n_b']}"),
             "verdict": verdict, "A12": r["A12"], "p_bonferroni": r["p_bonferroni"],
-            "seeds_needed": needed,
+            "seeds_needed": r["seeds_needed"],
+            "A12_ci_low": r["A12_ci_low"], "A12_ci_high": r["A12_ci_high"],
+            "iqm_a": groups.get((claim.robot, claim.a), np.nan),
+            "iqm_b": groups.get((claim.robot, claim.b), np.nan),
         })
     return rows
 
@@ -158,12 +153,19 @@ def _rate_claims(ctx: Context) -> list[dict]:
                 "claim": f"{robot}: {kind} parameters of co-evolving runs keep changing at an "
                          "almost constant rate",
                 "A12": np.nan, "p_bonferroni": np.nan, "seeds_needed": np.nan,
+                "A12_ci_low": np.nan, "A12_ci_high": np.nan, "iqm_a": np.nan, "iqm_b": np.nan,
             })
     return rows
 
 
+#: The claim table's columns; the robust aggregates after the verdict's (they never decide it).
+CLAIM_COLUMNS = ["robot", "claim", "figure", "observed", "verdict", "A12", "p_bonferroni",
+                 "seeds_needed", "A12_ci_low", "A12_ci_high", "iqm_a", "iqm_b"]
+
+
 def claims_table(ctx: Context) -> pd.DataFrame:
-    """One row per paper claim the study has data for."""
-    cols = ["robot", "claim", "figure", "observed", "verdict", "A12", "p_bonferroni",
-            "seeds_needed"]
-    return pd.DataFrame(_difference_claims(ctx) + _rate_claims(ctx), columns=cols)
+    """One row per paper claim the study has data for: robot by robot (display order), each
+    robot's differences first, then its rates of change."""
+    rows = _difference_claims(ctx) + _rate_claims(ctx)
+    rows.sort(key=lambda r: robot_sort_key(r["robot"]))  # stable: keeps the order within a robot
+    return pd.DataFrame(rows, columns=CLAIM_COLUMNS)

@@ -29,6 +29,9 @@ class Options:
     confidence: float = 0.9
     alpha: float = 0.05
     budget: float | None = None  # a milestone: every run as it stood when it finished this budget
+    #: the comparisons (a, b) of every robot's family; None: the paper's, from the conditions
+    #: present (`stats.comparisons_for`)
+    compare: tuple[tuple[str, str], ...] | None = None
 
 
 @dataclass
@@ -87,5 +90,6 @@ class FigureResult:
     notes: list[str] = field(default_factory=list)
 
 
-#: A figure generator: (context, output directory) → FigureResult.
-FigureGenerator = Callable[[Context, Path], FigureResult]
+#: A figure generator: (context, output directory) → FigureResult, or a list of them (a
+#: generator that draws one figure per robot and condition).
+FigureGenerator = Callable[[Context, Path], "FigureResult | list[FigureResult]"]

@@ -10,14 +10,33 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+# bodies, per_seed and power register their figures (5 and 7, per-seed curves, seeds) on import
+from . import bodies, per_seed, power, stats  # noqa: F401
 from . import grid as grid_mod
-from . import stats
 from .context import Context, FigureResult, Options
+from .display import ordered_conditions
 from .load import Dataset, load, select
 
 
 class NoRuns(LookupError):
     """Nothing to analyse: the directories hold no run."""
+
+
+class BadComparison(ValueError):
+    """`--compare` names a condition no run has."""
+
+
+def check_comparisons(runs: pd.DataFrame, chosen: Iterable[tuple[str, str]] | None) -> None:
+    """Refuse a chosen comparison that names a condition of no run found, in one line."""
+    if chosen is None:
+        return
+    known = ordered_conditions(runs["condition"])
+    for pair in chosen:
+        for condition in pair:
+            if condition not in known:
+                raise BadComparison(
+                    f"--compare {':'.join(pair)}: no run has condition {condition!r} (the runs' "
+                    f"conditions: {', '.join(known) or 'none'})")
 
 
 def grids_for(runs: pd.DataFrame, options: Options) -> dict[str, np.ndarray]:
@@ -41,6 +60,7 @@ def grids_for(runs: pd.DataFrame, options: Options) -> dict[str, np.ndarray]:
 def compute(data: Dataset, options: Options | None = None) -> Context:
     """All statistics of the selected runs (no files written)."""
     options = options or Options()
+    check_comparisons(data.runs, options.compare)
     t0 = time.perf_counter()
     sel = select(data, options.include_unfinished)
     ids = set(sel.included["run_id"])
@@ -79,29 +99,32 @@ def compute(data: Dataset, options: Options | None = None) -> Context:
     groups = stats.summarise_groups(
         final, n_resamples=options.resamples, seed=options.seed, confidence=options.confidence
     )
-    comparisons = stats.compare_groups(final, alpha=options.alpha)
+    comparisons = stats.compare_groups(
+        final, alpha=options.alpha, chosen=options.compare, n_resamples=options.resamples,
+        seed=options.seed, confidence=options.confidence)
     t2 = time.perf_counter()
     return Context(
         data=data, selection=sel, options=options, grids=grids, curves=curves,
         variation_curves=variation_curves, final=final, groups=groups, comparisons=comparisons,
-        not_compared=stats.comparisons_not_made(final),
+        not_compared=stats.comparisons_not_made(final, options.compare),
         timings={"curves_seconds": t1 - t0, "final_stats_seconds": t2 - t1},
     )
 
 
 def draw_figures(ctx: Context, out: Path) -> list[FigureResult]:
-    """Run every registered figure generator; a generator that crashes is reported, not fatal."""
-    from . import bodies  # noqa: F401  (registers Figures 5 and 7, the body panels)
+    """Run every registered figure generator (one may give several figures, e.g. one per
+    robot and condition); a generator that crashes is reported, not fatal."""
     from .figures import FIGURES
 
-    results = []
+    results: list[FigureResult] = []
     for fn in FIGURES:
         try:
-            results.append(fn(ctx, out))
+            made = fn(ctx, out)
         except Exception as exc:  # noqa: BLE001 - one broken figure must not lose the report
             name = getattr(fn, "__name__", repr(fn))
             print(f"analysis: figure generator {name} failed: {exc!r}", file=sys.stderr)
-            results.append(FigureResult(key=name, title=name, missing=f"generator failed: {exc!r}"))
+            made = FigureResult(key=name, title=name, missing=f"generator failed: {exc!r}")
+        results += made if isinstance(made, list) else [made]
     return results
 
 

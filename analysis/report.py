@@ -16,9 +16,9 @@ import pandas as pd
 
 from .claims import claims_table
 from .context import Context, FigureResult
-from .figures import label, robot_label
+from .display import condition_sort_key, label, robot_label, robot_sort_key
 from .load import FAILED, FINISHED, UNFINISHED
-from .stats import MEASURES, condition_sort_key, robot_sort_key
+from .stats import MEASURES
 
 
 def fmt_p(p: float) -> str:
@@ -77,23 +77,38 @@ def sentence(row: pd.Series, alpha: float) -> str:
     )
 
 
+#: Columns of `stats.csv` added after its first ones (robust aggregates, seeds needed): a
+#: table only grows at its end, so every earlier column keeps its place.
+ADDED_TEST_COLUMNS = ["A12_ci_low", "A12_ci_high", "seeds_needed"]
+
+
 def stats_table(ctx: Context) -> pd.DataFrame:
-    """The comparisons with each side's mean CI and the bootstrap settings: `stats.csv`."""
+    """The comparisons with each side's mean CI and the bootstrap settings, then A12's CI, the
+    seeds a significant result would need and each side's IQM with its CI: `stats.csv`."""
     comp = ctx.comparisons.copy()
     g = ctx.groups
     if comp.empty or g.empty:
         return comp
-    side = g[["robot", "condition", "measure", "ci_low", "ci_high", "ci_method"]]
-    for s in ("a", "b"):
-        comp = comp.merge(
-            side.rename(columns={"condition": s, "ci_low": f"ci_low_{s}",
-                                 "ci_high": f"ci_high_{s}", "ci_method": f"ci_method_{s}"}),
-            on=["robot", "measure", s], how="left",
-        )
+    added = comp[ADDED_TEST_COLUMNS]
+    comp = comp.drop(columns=ADDED_TEST_COLUMNS)
+
+    def sides(columns: list[str]) -> pd.DataFrame:
+        out = comp[["robot", "measure", "a", "b"]]
+        for s in ("a", "b"):
+            out = out.merge(
+                g[["robot", "condition", "measure", *columns]].rename(
+                    columns={"condition": s, **{c: f"{c}_{s}" for c in columns}}),
+                on=["robot", "measure", s], how="left",
+            )
+        return out.drop(columns=["robot", "measure", "a", "b"])
+
     o = ctx.options
-    return comp.assign(
-        confidence=o.confidence, resamples=o.resamples, bootstrap_seed=o.seed, alpha=o.alpha
-    )
+    return pd.concat([
+        comp, sides(["ci_low", "ci_high", "ci_method"]).assign(
+            confidence=o.confidence, resamples=o.resamples, bootstrap_seed=o.seed,
+            alpha=o.alpha),
+        added, sides(["iqm", "iqm_ci_low", "iqm_ci_high"]),
+    ], axis=1)
 
 
 def core_hours(runs: pd.DataFrame) -> float:
@@ -149,25 +164,47 @@ def _write_tables(ctx: Context, out: Path) -> dict[str, Path]:
     return paths
 
 
+def fmt_interval(low: object, high: object, digits: int = 4) -> str:
+    """'120.1–260.4'; empty when there is no interval."""
+    if not all(isinstance(x, float) and math.isfinite(x) for x in (low, high)):
+        return ""
+    return f"{fmt_num(low, digits)}–{fmt_num(high, digits)}"
+
+
+def fmt_estimate(value: object, low: object, high: object, digits: int = 4) -> str:
+    """'172.3 (120.1–260.4)', or the value alone where it has no interval."""
+    interval = fmt_interval(low, high, digits)
+    return fmt_num(value, digits) + (f" ({interval})" if interval else "")
+
+
+def _seeds(n: float) -> str:
+    return "—" if not np.isfinite(n) else "never (no effect)" if n == np.inf else f"{int(n)}"
+
+
 def _groups_md(ctx: Context) -> str:
     g = ctx.groups
     if g.empty:
         return "No final-performance data."
     o = ctx.options
     parts = [
-        f"Final performance per group: mean with its {o.confidence:.0%} bootstrapped CI "
-        f"(BCa, {o.resamples:,} resamples, seed {o.seed}; percentile where BCa is undefined)."
-        .replace("%", " %")
+        (f"Final performance per group: mean with its {o.confidence:.0%} bootstrapped CI "
+         f"(BCa, {o.resamples:,} resamples, seed {o.seed}; percentile where BCa is undefined). "
+         f"IQM: the interquartile mean (of the middle half of the runs, so a rare success "
+         f"moves it less than the mean) with its {o.confidence:.0%} stratified-bootstrap "
+         f"percentile CI (rliable's definitions).").replace("%", " %")
     ]
     for measure, desc in MEASURES.items():
-        gm = g[g["measure"] == measure].assign(condition=lambda d: d["condition"].map(label))
+        gm = g[g["measure"] == measure].assign(
+            condition=lambda d: d["condition"].map(label),
+            iqm_text=lambda d: [fmt_estimate(*r) for r in
+                                d[["iqm", "iqm_ci_low", "iqm_ci_high"]].itertuples(index=False)])
         if gm.empty:
             continue
         parts.append(f"\n**{desc}**\n")
         parts.append(md_table(gm, [
             ("robot", "robot"), ("condition", "condition"), ("n", "n"), ("mean", "mean"),
             ("ci_low", "CI low"), ("ci_high", "CI high"), ("ci_method", "CI method"),
-            ("median", "median"), ("std", "sd"),
+            ("median", "median"), ("std", "sd"), ("iqm_text", "IQM (CI)"),
         ]))
     return "\n".join(parts)
 
@@ -177,15 +214,21 @@ def _comparisons_md(ctx: Context) -> str:
     shrank = "".join(f"\n- {line}" for line in ctx.not_compared)
     if c.empty:
         return "No comparison could be made (each needs both groups to have data)." + shrank
+    o = ctx.options
     parts = [
         "Two-sided Mann–Whitney U tests; Bonferroni correction over the comparisons made for a "
-        "robot on a measure (p × family size, capped at 1); A12 = P(a > b) + 0.5 P(a = b)."
-        + shrank
+        "robot on a measure (p × family size, capped at 1); A12 = P(a > b) + 0.5 P(a = b). "
+        f"A12 CI: {o.confidence:.0%} bootstrap percentile interval, each group's runs resampled "
+        "independently; seeds: the runs per condition a significant result would need at the "
+        "observed A12 (Noether's formula, power 0.8), where it is not significant."
+        .replace("%", " %") + shrank
     ]
     for measure, desc in MEASURES.items():
         cm = c[c["measure"] == measure].assign(
-            a=lambda d: d["a"].map(label), b=lambda d: d["b"].map(label)
-        )
+            a=lambda d: d["a"].map(label), b=lambda d: d["b"].map(label),
+            a12_ci=lambda d: [fmt_interval(lo, hi, 2) for lo, hi in
+                              zip(d["A12_ci_low"], d["A12_ci_high"], strict=True)],
+            seeds=lambda d: d["seeds_needed"].map(_seeds))
         if cm.empty:
             continue
         parts.append(f"\n**{desc}**\n")
@@ -193,7 +236,7 @@ def _comparisons_md(ctx: Context) -> str:
             ("robot", "robot"), ("a", "a"), ("b", "b"), ("n_a", "n a"), ("n_b", "n b"),
             ("mean_a", "mean a"), ("mean_b", "mean b"), ("U", "U"), ("p", "p"),
             ("family_size", "family"), ("p_bonferroni", "p (Bonferroni)"), ("A12", "A12"),
-            ("significant", "significant"),
+            ("significant", "significant"), ("a12_ci", "A12 CI"), ("seeds", "seeds"),
         ]))
     return "\n".join(parts)
 
@@ -277,15 +320,22 @@ def _claims_md(ctx: Context) -> list[str]:
     table = claims_table(ctx)
     if table.empty:
         return []
-    table = table.assign(seeds=[("—" if not np.isfinite(n) else "never (no effect)"
-                                 if n == np.inf else f"{int(n)}") for n in table["seeds_needed"]])
+    o = ctx.options
+    table = table.assign(
+        seeds=table["seeds_needed"].map(_seeds),
+        a12_ci=[fmt_interval(lo, hi, 2) for lo, hi in
+                zip(table["A12_ci_low"], table["A12_ci_high"], strict=True)],
+        iqms=[f"{fmt_num(a)} vs {fmt_num(b)}" if np.isfinite(a) and np.isfinite(b) else ""
+              for a, b in zip(table["iqm_a"], table["iqm_b"], strict=True)])
     return ["## The paper's claims", "",
             "Each claim against this analysis, by the rules in `analysis/claims.py`; *seeds* is "
             "the runs per condition a significant result would need at the observed effect "
-            "(Noether's formula, power 0.8).", "",
+            "(Noether's formula, power 0.8). "
+            f"Beside the verdict, never deciding it: A12's {o.confidence:.0%} bootstrap CI and "
+            "the two groups' interquartile means.".replace("%", " %"), "",
             md_table(table, [("claim", "claim"), ("figure", "figure"),
                              ("observed", "observed"), ("verdict", "verdict"),
-                             ("seeds", "seeds")]), ""]
+                             ("seeds", "seeds"), ("a12_ci", "A12 CI"), ("iqms", "IQMs")]), ""]
 
 
 def write_report(ctx: Context, figures: list[FigureResult], out: Path) -> Path:

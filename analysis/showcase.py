@@ -28,7 +28,7 @@ from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.render import RenderError, Run, load_run, render_episode, save_gif
 
 from . import load
-from .figures import label, robot_label
+from .display import condition_sort_key, label, robot_label, robot_sort_key
 from .report import md_table
 
 GIF_SIZE = (320, 214)
@@ -96,6 +96,14 @@ def episodes_table(runs: pd.DataFrame, played_runs: dict[str, Run]) -> pd.DataFr
                                        "return", "matches_final_json"])
 
 
+def in_display_order(frame: pd.DataFrame) -> pd.DataFrame:
+    """Rows by robot, then condition, in display order (walker before chain7, fixed first)."""
+    keys = [(robot_sort_key(r), condition_sort_key(c))
+            for r, c in zip(frame["robot"], frame["condition"], strict=True)]
+    order = sorted(range(len(frame)), key=keys.__getitem__)
+    return frame.iloc[order].reset_index(drop=True)
+
+
 def median_episode(episodes: pd.DataFrame) -> pd.Series:
     """A run's typical re-test episode: the one of median return (the lower of the two middle
     ones for an even count), not the first, which may be its one fall."""
@@ -108,7 +116,8 @@ def draw_best(episodes: pd.DataFrame, played_runs: dict[str, Run], out: Path) ->
     as a GIF. Returns the chosen runs, with the episode drawn."""
     means = (episodes.groupby(["robot", "condition", "seed", "path"], as_index=False)
              .agg(retest=("return", "mean"), steps=("steps", "mean")))
-    best = means.loc[means.groupby(["robot", "condition"])["retest"].idxmax()].copy()
+    best = in_display_order(
+        means.loc[means.groupby(["robot", "condition"])["retest"].idxmax()])
     gifs, drawn = [], []
     for _, b in best.iterrows():
         episode = median_episode(episodes[episodes["path"] == b["path"]])
@@ -133,6 +142,7 @@ def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
                 median_steps=("steps", "median"), mean_steps=("steps", "mean"),
                 full_length=("steps", lambda s: float((s >= 1000).mean())),
                 mean_return=("return", "mean")))
+    per = in_display_order(per)
     per["full_length"] = [f"{100 * f:.0f} %" for f in per["full_length"]]
     per["condition"] = per["condition"].map(label)
     lines = ["# The evolved robots", "",
@@ -147,8 +157,8 @@ def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
         bad = sorted(set(episodes.loc[~episodes["matches_final_json"], "path"]))
         lines += ["**Not reproduced** (the re-test returns differ from final.json): "
                   + ", ".join(bad), ""]
-    lines += ["The best run of each condition (highest mean re-test), its re-test episode of "
-              "median return:", ""]
+    lines += ["The best run of each robot and condition (highest mean re-test), its re-test "
+              "episode of median return:", ""]
     for _, b in best.iterrows():
         lines += [f"- {robot_label(b['robot'])}, {label(b['condition'])}, seed {b['seed']}: "
                   f"re-test {b['retest']:.1f}, episodes of {b['steps']:.0f} steps on average; "

@@ -31,10 +31,20 @@ GENERATION_COLUMNS = (
 #: Default final performance level per condition: co-evolving clearly above the other two.
 DEFAULT_LEVELS: dict[str, float] = {"fixed": 1000.0, "coevolving": 1600.0, "pre_evolved": 1050.0}
 
+#: The study's design (issue 16): the walker and HalfCheetah in all three conditions, the
+#: 7-element chain co-evolving and pre-evolved only (the paper runs no fixed chains).
+STUDY_DESIGN: dict[str, tuple[str, ...]] = {
+    "walker": ("fixed", "coevolving", "pre_evolved"),
+    "cheetah": ("fixed", "coevolving", "pre_evolved"),
+    "chain7": ("coevolving", "pre_evolved"),
+}
+#: Body genes per robot (`coevolve.body`'s counts); any other robot (a plugin's) gets 12.
+BODY_GENES = {"walker": 14, "cheetah": 34, "chain7": 32, "chain13": 62}
+
 
 def _config(robot: str, condition: str, seed: int, budget_steps: int, extra: Mapping[str, Any]):
     cfg: dict[str, Any] = {
-        "robot": {"name": robot, "n_body_genes": {"walker": 12, "cheetah": 34}.get(robot, 32)},
+        "robot": {"name": robot, "n_body_genes": BODY_GENES.get(robot, 12)},
         "condition": {
             "name": condition,
             "evolve_body": condition == "coevolving",
@@ -81,6 +91,7 @@ def write_run(
     dirty: bool | None = False,
     write_final: bool | None = None,
     write_variation: bool = True,
+    write_best: bool = False,
     variation_every: float | None = None,
     steps: Sequence[float] | None = None,
     post_eval: Sequence[float] | None = None,
@@ -95,7 +106,9 @@ def write_run(
     run. Steps grow by roughly ``budget_steps / n_generations`` per generation and the last one
     crosses the budget. ``fraction_done < 1`` writes only that share of generations (a run killed
     or still running). Pass ``steps`` and ``post_eval`` to write exact values instead.
-    ``write_final`` defaults to ``status == "finished"``.
+    ``write_final`` defaults to ``status == "finished"``. ``write_best`` writes a `best.npz`
+    whose body genes are small random ones of the robot's count (its post-evaluation is the
+    run's last best), so the body figures (5, 7) have bodies to draw.
     """
     run_dir = Path(run_dir)
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
@@ -162,6 +175,16 @@ def write_run(
                  "returns": returns, "seeds": list(range(10))}
         (run_dir / "final.json").write_text(json.dumps(final))
 
+    if write_best and n_done:
+        from coevolve import rundir
+
+        genes = rng.normal(0.0, 0.3, size=BODY_GENES.get(robot, 12))
+        rundir.write_npz(run_dir / rundir.BEST, {
+            "brain": np.zeros(4), "body_genes": genes, "norm_mean": np.zeros(2),
+            "norm_std": np.ones(2), "generation": np.array(n_done),
+            "post_eval": np.array(float(f"{best[-1]:.6f}")),  # as generations.csv holds it
+        })
+
     if status == "failed" and error is None:
         error = "RuntimeError: synthetic failure"
     prov = {
@@ -217,4 +240,26 @@ def write_sweep(
                         **run_kwargs,
                     )
                 )
+    return paths
+
+
+def write_study(
+    root: str | Path,
+    design: Mapping[str, Iterable[str]] = STUDY_DESIGN,
+    *,
+    seeds: Iterable[int] | Mapping[str, Iterable[int]] = range(5),
+    levels: Mapping[tuple[str, str], float] | Mapping[str, float] | None = None,
+    seed: int = 0,
+    **run_kwargs: Any,
+) -> list[Path]:
+    """Write a study of several robots, each with its own conditions: ``design`` maps a robot
+    to the conditions it was run in (a robot or condition not in it is absent, as in a real
+    study; any name works, e.g. a plugin's robot). ``seeds`` may map a robot to its own seeds.
+    Returns the run dirs."""
+    paths = []
+    for i, (robot, conditions) in enumerate(design.items()):
+        robot_seeds = seeds.get(robot, range(5)) if isinstance(seeds, Mapping) else seeds
+        paths += write_sweep(root, robots=[robot], conditions=list(conditions),
+                             seeds=list(robot_seeds), levels=levels, seed=seed + i,
+                             **run_kwargs)
     return paths

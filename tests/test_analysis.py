@@ -384,26 +384,56 @@ def full_analysis(tmp_path_factory):
     out = tmp / "out"
     captured: dict[str, object] = {}
     legends: dict[str, list[tuple[str, list[str]]]] = {}
-    real_save = figmod._save
+    overlaps: dict[str, list[str]] = {}
+    real_save = figmod.save_figure
 
-    def capture(fig, out_dir, key):
+    def capture(fig, out_dir, key, **kwargs):
         captured[key] = [
             (ax, [(line.get_label(), line.get_color()) for line in ax.get_lines()])
             for ax in fig.axes
         ]
         legends[key] = [(ax.get_title(), [t.get_text() for t in ax.get_legend().get_texts()])
-                        for ax in fig.axes]
-        return real_save(fig, out_dir, key)
+                        for ax in fig.axes if ax.get_legend() is not None]
+        overlaps[key] = legend_overlaps(fig)
+        return real_save(fig, out_dir, key, **kwargs)
 
-    figmod._save = capture
+    figmod.save_figure = capture
     try:
         code = main([str(sweep), "--out", str(out), "--resamples", "400",
                      "--curve-resamples", "200", "--grid-points", "25", "--seed", "3"])
     finally:
-        figmod._save = real_save
+        figmod.save_figure = real_save
     assert code == 0
     captured["legends"] = legends
+    captured["overlaps"] = overlaps
     return out, captured
+
+
+def legend_overlaps(fig) -> list[str]:
+    """Where a legend's box (display coordinates, the figure laid out) holds a point of a
+    plotted line or CI band: every vertex, and 20 points along every segment between two."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    boxes = [ax.get_legend().get_window_extent(renderer) for ax in fig.axes
+             if ax.get_legend() is not None] + [leg.get_window_extent(renderer)
+                                                for leg in fig.legends]
+    hits = []
+    for ax in fig.axes:
+        shapes = [(line.get_label(), line.get_transform().transform(line.get_xydata()))
+                  for line in ax.get_lines()]
+        shapes += [(f"band {i}", coll.get_transform().transform(path.vertices))
+                   for i, coll in enumerate(ax.collections) for path in coll.get_paths()]
+        for name, pts in shapes:
+            pts = pts[np.isfinite(pts).all(axis=1)]
+            if len(pts) > 1:
+                t = np.linspace(0, 1, 20)[:, None, None]
+                pts = (pts[:-1] + t * (pts[1:] - pts[:-1])).reshape(-1, 2)
+            for box in boxes:
+                inside = ((pts[:, 0] >= box.x0) & (pts[:, 0] <= box.x1)
+                          & (pts[:, 1] >= box.y0) & (pts[:, 1] <= box.y1))
+                if inside.any():
+                    hits.append(f"{ax.get_title()!r}: {name}")
+    return hits
 
 
 def test_cli_writes_figures_tables_and_report(full_analysis):
@@ -451,10 +481,8 @@ def test_report_sentences_match_the_statistics_table(full_analysis):
 def test_one_colour_per_condition_and_si_step_axis(full_analysis):
     _, captured = full_analysis
     seen: dict[str, set] = {}
-    for key, panels in captured.items():
-        if key == "legends":
-            continue
-        for _ax, lines in panels:
+    for key in ("figure2", "figure3", "figure4", "figure6"):
+        for _ax, lines in captured[key]:
             for lab, color in lines:
                 if not lab.startswith("_"):
                     condition = lab.split(" (n = ")[0]
@@ -465,7 +493,14 @@ def test_one_colour_per_condition_and_si_step_axis(full_analysis):
     ax = captured["figure2"][0][0]
     assert ax.xaxis.get_major_formatter()(4e7) == "40M"
     assert ax.get_ylabel() == "best post-evaluation"
-    assert len(captured["figure2"]) == 2 and len(captured["figure3"]) == 4
+    assert len(captured["figure2"]) == 2 and len(captured["figure3"]) == 8  # 4 robots × 2 rows
+    # per-seed figures: each run in its condition's colour (the grey line is the mean)
+    for (robot, condition), n in {("walker", "pre_evolved"): 5, ("chain13", "pre_evolved"): 4,
+                                  ("chain7", "coevolving"): 4}.items():
+        panels = captured[f"runs_{robot}_{condition}"]
+        assert len(panels) == n
+        for _ax, lines in panels:
+            assert [c for _, c in lines][1] == figmod.condition_color(condition)
 
 
 def test_every_panel_legend_gives_n_per_group(full_analysis):
@@ -479,7 +514,26 @@ def test_every_panel_legend_gives_n_per_group(full_analysis):
         ("7-element chain", ["co-evolving (n = 4)", "pre-evolved (n = 4)"]),
         ("13-element chain", ["co-evolving (n = 4)", "pre-evolved (n = 4)"])]
     body_row = [texts for title, texts in legends["figure3"] if title == ""]
-    assert body_row == [["co-evolving (n = 5)"]] * 2  # Figure 3's body panels
+    assert body_row == [["co-evolving (n = 5)"]] * 2 + [["co-evolving (n = 4)"]] * 2  # bodies
+
+
+def test_no_legend_covers_data(full_analysis):
+    """Every legend of every figure sits off the plotted lines and bands (Figure 4's used to
+    sit on its curves)."""
+    overlaps = full_analysis[1]["overlaps"]
+    assert {"figure2", "figure3", "figure4", "figure6", "seeds"} <= set(overlaps)
+    assert {k: v for k, v in overlaps.items() if v} == {}
+
+
+def test_the_legend_check_sees_a_legend_on_the_data():
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1], label="diagonal")
+    ax.plot([0, 1], [0.9, 0.9], label="top")
+    ax.legend(loc="center")
+    assert legend_overlaps(fig) == ["'': diagonal"]
+    plt.close(fig)
 
 
 def test_legend_says_where_runs_end_early():
@@ -499,17 +553,15 @@ def test_report_says_which_figures_are_missing_and_why(tmp_path):
     ctx, results, report = analyse([sweep], tmp_path / "out", FAST)
     by_key = {r.key: r for r in results}
     assert by_key["figure2"].paths and by_key["figure4"].paths
-    assert by_key["figure6"].missing == ("no data: chain7 co-evolving, chain7 pre-evolved, "
-                                         "chain13 co-evolving, chain13 pre-evolved: no runs found")
+    assert by_key["figure6"].missing == "no runs of a robot whose bauplan evolves (the chains)"
     assert by_key["figure3"].missing and "variation.csv" in by_key["figure3"].missing
     assert not (tmp_path / "out" / "figure6.png").exists()
     text = report.read_text()
     assert "Missing figures:" in text
-    assert re.search(r"\*\*Figure 6: .*\*\* is not produced: no data: chain7 co-evolving, "
-                     r"chain7 pre-evolved, chain13 co-evolving, chain13 pre-evolved: no runs found",
-                     text)
+    assert re.search(r"\*\*Figure 6: .*\*\* is not produced: no runs of a robot whose bauplan "
+                     r"evolves \(the chains\)", text)
     assert re.search(r"\*\*Figure 3: .*\*\* is not produced: no variation.csv data", text)
-    assert "cheetah fixed, cheetah co-evolving: no runs found" in text  # figure 2's panel
+    assert "cheetah" not in text  # a robot nobody ran is simply absent
     assert "walker pre-evolved: 2 runs found (2 failed), none included" in text
 
 
@@ -602,7 +654,7 @@ def test_ablation_with_one_level_says_there_is_nothing_to_compare(tmp_path, caps
 
 # ------------------------------------------------------------------------------- claims
 def test_noether_seeds_needed_by_hand():
-    from analysis.claims import seeds_needed
+    from analysis.stats import seeds_needed
 
     # (1.959964 + 0.841621)^2 / (6 * 0.2^2) = 32.70
     assert seeds_needed(0.7, 0.05) == 33
@@ -828,3 +880,212 @@ def test_the_same_runs_draw_the_same_bytes(tmp_path):
     analyse([tmp_path / "runs"], tmp_path / "b", FAST)
     for name in ("figure2.pdf", "figure2.png", "figure3.pdf", "figure4.pdf"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+# ------------------------------------ issue 16: robust aggregates, several robots, families
+class _Draws:
+    """A stand-in generator whose `integers` returns given draws (a hand-computed bootstrap)."""
+
+    def __init__(self, *draws):
+        self.draws = list(draws)
+
+    def integers(self, low, high, size):
+        out = np.asarray(self.draws.pop(0))
+        assert out.shape == tuple(size) and out.min() >= low and out.max() < high
+        return out
+
+
+def test_iqm_is_rliables_interquartile_mean():
+    # 8 scores: 25 % trimmed at each end = the 4 middle ones; the outlier does not move it
+    assert stats.iqm([7, 1, 100, 3, 2, 6, 5, 4]) == 4.5
+    x = np.random.default_rng(1).gamma(2.0, 3.0, size=(10, 3))
+    assert stats.iqm(x) == pytest.approx(np.sort(x.ravel())[7:23].mean())  # 30 → 15 middle
+    assert stats.iqm(x, axis=0) == pytest.approx(np.sort(x, axis=0)[2:8].mean(axis=0))
+
+
+def test_stratified_bootstrap_by_hand():
+    """Runs are resampled within each task (column), and the CI is numpy's percentiles of the
+    resampled statistic at 5 % and 95 % (arch's percentile interval, as rliable uses it)."""
+    scores = np.array([[1.0, 10.0], [2.0, 20.0], [3.0, 30.0]])
+    draws = np.array([[[0, 2], [0, 2], [1, 2]],    # column 0: 1, 1, 2; column 1: 30, 30, 30
+                      [[2, 0], [2, 1], [2, 1]]])   # column 0: 3, 3, 3; column 1: 10, 20, 20
+    low, high = stats.stratified_bootstrap_ci(
+        scores, lambda r: r.reshape(len(r), -1).mean(axis=1), n_resamples=2,
+        rng=_Draws(draws))
+    means = [(1 + 1 + 2 + 90) / 6, (9 + 50) / 6]  # 15.67 and 9.83
+    assert (low, high) == pytest.approx((means[1] + 0.05 * (means[0] - means[1]),
+                                         means[1] + 0.95 * (means[0] - means[1])))
+    # the IQM's: one task, 4 runs (trim_mean cuts 1 of 4 at each end)
+    low, high = stats.iqm_ci([0.0, 1.0, 2.0, 10.0], n_resamples=3, rng=_Draws(
+        np.array([[0, 0, 1, 1], [3, 3, 3, 2], [0, 1, 2, 3]])[..., None]))
+    # resamples 0,0,1,1 → 0.5; 10,10,10,2 → 10; 0,1,2,10 → 1.5; percentiles 5 % and 95 %
+    assert (low, high) == pytest.approx((0.5 + 0.1 * 1.0, 1.5 + 0.9 * 8.5))
+    assert np.isnan(stats.iqm_ci([4.0], n_resamples=10, rng=np.random.default_rng(0))).all()
+
+
+def test_a12_ci_resamples_each_group_alone():
+    a, b = np.array([3.0, 1.0, 4.0]), np.array([1.0, 5.0])
+    ra = np.array([[0, 0, 0], [1, 1, 1]])  # 3,3,3 and 1,1,1
+    rb = np.array([[0, 0], [1, 0]])        # 1,1 and 5,1
+    low, high = stats.a12_ci(a, b, n_resamples=2, rng=_Draws(ra, rb))
+    # 3,3,3 vs 1,1: A12 = 1; 1,1,1 vs 5,1: (0 + 0.5 · 3) / 6 = 0.25
+    assert (low, high) == pytest.approx((0.25 + 0.05 * 0.75, 0.25 + 0.95 * 0.75))
+    x = np.random.default_rng(2).integers(0, 5, size=(50, 7)).astype(float)
+    y = np.random.default_rng(3).integers(0, 5, size=(50, 6)).astype(float)
+    assert stats.a12_many(x, y) == pytest.approx([stats.a12(u, v)
+                                                  for u, v in zip(x, y, strict=True)])
+
+
+def test_robust_aggregates_are_columns_added_after_the_others(tmp_path):
+    """groups.csv, stats.csv and claims.csv keep every earlier column in its place: the new
+    ones come last, so a table made before them is a prefix of each of its rows."""
+    from analysis.claims import claims_table
+
+    write_sweep(tmp_path, robots=["walker"], conditions=["fixed", "coevolving", "pre_evolved"],
+                seeds=range(6), n_generations=10)
+    ctx = compute(load.load([tmp_path]), FAST)
+    assert list(ctx.groups.columns)[-3:] == ["iqm", "iqm_ci_low", "iqm_ci_high"]
+    table = report_mod.stats_table(ctx)
+    assert list(table.columns)[:16] == [
+        "robot", "measure", "a", "b", "n_a", "n_b", "mean_a", "mean_b", "median_a", "median_b",
+        "U", "p", "family_size", "p_bonferroni", "A12", "significant"]
+    assert list(table.columns)[-13:] == [
+        "confidence", "resamples", "bootstrap_seed", "alpha", "A12_ci_low", "A12_ci_high",
+        "seeds_needed", "iqm_a", "iqm_ci_low_a", "iqm_ci_high_a", "iqm_b", "iqm_ci_low_b",
+        "iqm_ci_high_b"]
+    assert list(claims_table(ctx).columns)[-4:] == ["A12_ci_low", "A12_ci_high", "iqm_a", "iqm_b"]
+    for row in table.itertuples():
+        assert row.A12_ci_low <= row.A12 <= row.A12_ci_high
+    g = ctx.groups
+    assert ((g["iqm_ci_low"] <= g["iqm"]) & (g["iqm"] <= g["iqm_ci_high"])).all()
+    assert compute(load.load([tmp_path]), FAST).groups.equals(g)  # seeded: the same again
+
+
+def test_families_from_the_conditions_present():
+    # the paper's robots keep the paper's family; a plugin's condition is compared with the rest
+    assert stats.comparisons_for("walker", ["fixed", "coevolving", "pre_evolved", "body_first"]
+                                 ) == [("coevolving", "fixed"), ("coevolving", "pre_evolved"),
+                                       ("pre_evolved", "fixed"), ("body_first", "fixed"),
+                                       ("body_first", "coevolving"), ("body_first", "pre_evolved")]
+    assert stats.comparisons_for("chain7", ["coevolving", "pre_evolved", "fixed"]) == [
+        ("coevolving", "pre_evolved")]
+    chosen = [("coevolving", "fixed")]
+    assert stats.comparisons_for("chain7", ["coevolving"], chosen) == chosen
+
+
+def test_compare_chooses_the_families_and_names_an_unknown_condition(tmp_path, capsys):
+    from analysis.synthetic import write_study
+
+    write_study(tmp_path / "runs", seeds=range(3), n_generations=8)
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--resamples", "50",
+                 "--curve-resamples", "20", "--grid-points", "5",
+                 "--compare", "coevolving:fixed,coevolving:pre_evolved"]) == 0
+    table = pd.read_csv(out / "stats.csv")
+    made = set(zip(table["robot"], table["a"], table["b"], table["family_size"], strict=True))
+    assert made == {("walker", "coevolving", "fixed", 2),
+                    ("walker", "coevolving", "pre_evolved", 2),
+                    ("cheetah", "coevolving", "fixed", 2),
+                    ("cheetah", "coevolving", "pre_evolved", 2),
+                    ("chain7", "coevolving", "pre_evolved", 1)}
+    assert ("chain7, best post-evaluation at the end of the budget: the Bonferroni family shrank "
+            "from 2 to 1 (p × 1); not compared: coevolving vs fixed (no fixed data)"
+            ) in (out / "report.md").read_text()
+    capsys.readouterr()
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--compare", "coevolvng:fixed"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["analysis: --compare coevolvng:fixed: no run has condition 'coevolvng' (the "
+                   "runs' conditions: fixed, coevolving, pre_evolved)"]
+    for bad, why in (("coevolving", "is not a comparison CONDITION:CONDITION"),
+                     ("fixed:fixed", "compares fixed with itself"),
+                     ("a:b,b:a", "is given twice")):
+        with pytest.raises(SystemExit) as exit_:
+            main([str(tmp_path / "runs"), "--compare", bad])
+        assert exit_.value.code == 2 and why in capsys.readouterr().err
+
+
+def test_unknown_robots_and_conditions_get_labels_colours_and_a_place():
+    from analysis import display
+
+    hopper = display.robot_display("hopper")
+    assert hopper.label == "hopper" and not hopper.evolved_bauplan and hopper.comparisons is None
+    known = [display.robot_display(r).color for r in ("walker", "cheetah", "chain7", "chain13")]
+    assert len(set(known)) == 4 and hopper.color not in known
+    assert display.ordered_robots(["hopper", "chain7", "walker", None, "ant"]) == [
+        "walker", "chain7", "ant", "hopper"]
+    assert display.ordered_conditions(["body_first", "pre_evolved", "fixed"]) == [
+        "fixed", "pre_evolved", "body_first"]
+    late = display.condition_display("body_first")
+    paper = [display.condition_display(c).color for c in display.PAPER_CONDITIONS]
+    assert late.label == "body_first" and late.color not in paper and not late.paper
+
+
+@pytest.fixture(scope="module")
+def study_mix(tmp_path_factory):
+    """The issue-16 study's robots, with holes: walker (three conditions), cheetah without
+    pre-evolved runs, chain7 co-evolving and pre-evolved, and a plugin's robot; bodies drawn."""
+    from analysis.synthetic import write_study
+
+    root = tmp_path_factory.mktemp("mix")
+    design = {"walker": ("fixed", "coevolving", "pre_evolved"),
+              "cheetah": ("fixed", "coevolving"), "chain7": ("coevolving", "pre_evolved"),
+              "hopper": ("fixed", "coevolving")}
+    write_study(root / "runs", design, seeds={"walker": range(7), "cheetah": range(3),
+                                              "chain7": range(4), "hopper": range(3)},
+                n_generations=12, write_best=True)
+    ctx, results, report = analyse([root / "runs"], root / "out", FAST)
+    return ctx, {r.key: r for r in results}, report.read_text()
+
+
+def test_every_figure_takes_the_robots_present(study_mix):
+    ctx, figs, text = study_mix
+    assert not [f.key for f in figs.values() if f.missing]
+    assert "(left to right: Walker2D, HalfCheetah, hopper)" in figs["figure2"].caption
+    assert "(7-element chain)" in figs["figure6"].caption
+    assert figs["figure4"].notes == ["cheetah pre-evolved: no runs found"]  # not the hopper's
+    assert figs["figure6"].notes == []
+    # Figures 5 and 7 draw the bodies of the robots coevolve.body knows; the plugin's robot,
+    # which it does not, is a note
+    assert "walker n = 7, cheetah n = 3" in figs["figure5"].caption
+    assert any(n.startswith("hopper: its bodies cannot be drawn") for n in figs["figure5"].notes)
+    assert figs["figure7"].paths and "chain7 n = 4" in figs["figure7"].caption
+    per_seed = [k for k in figs if k.startswith("runs_")]
+    assert per_seed == ["runs_walker_fixed", "runs_walker_coevolving", "runs_walker_pre_evolved",
+                        "runs_cheetah_fixed", "runs_cheetah_coevolving",
+                        "runs_chain7_coevolving", "runs_chain7_pre_evolved",
+                        "runs_hopper_fixed", "runs_hopper_coevolving"]
+    assert all([p.suffix for p in figs[k].paths] == [".png"] for k in per_seed)
+    for key in per_seed:
+        assert f"]({key}.png)" in text
+
+
+def test_several_robots_in_the_tables_in_display_order(study_mix):
+    ctx, figs, text = study_mix
+    from analysis.claims import claims_table
+
+    assert list(dict.fromkeys(ctx.groups["robot"])) == ["walker", "cheetah", "chain7", "hopper"]
+    families = {(r, a, b): n for r, a, b, n in ctx.comparisons[
+        ["robot", "a", "b", "family_size"]].drop_duplicates().itertuples(index=False)}
+    assert families == {("walker", "coevolving", "fixed"): 3,
+                        ("walker", "coevolving", "pre_evolved"): 3,
+                        ("walker", "pre_evolved", "fixed"): 3,
+                        ("cheetah", "coevolving", "fixed"): 1,
+                        ("chain7", "coevolving", "pre_evolved"): 1,
+                        ("hopper", "coevolving", "fixed"): 1}
+    claims = claims_table(ctx)
+    assert list(dict.fromkeys(claims["robot"])) == ["walker", "cheetah", "chain7", "hopper"]
+    assert set(claims.loc[claims["robot"] == "hopper", "figure"]) == {"Fig. 3"}  # rates only
+    assert "chain7: co-evolving beats pre-evolved" in set(claims["claim"])
+    # the seeds figure: a panel per comparison, a line per robot that made it
+    assert figs["seeds"].paths and "Seeds a significant result would need" in text
+
+
+def test_seeds_needed_per_robot_and_comparison(study_mix):
+    ctx, _, _ = study_mix
+    for row in ctx.comparisons.itertuples():
+        if row.significant:
+            assert np.isnan(row.seeds_needed)
+        else:
+            assert row.seeds_needed == stats.seeds_needed(row.A12, 0.05 / row.family_size)
+            assert stats.power_at(row.A12, 0.05 / row.family_size, row.seeds_needed) >= 0.8
+            assert stats.power_at(row.A12, 0.05 / row.family_size, row.seeds_needed - 1) < 0.8

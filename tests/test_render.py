@@ -296,10 +296,9 @@ def test_body_panels_of_a_real_sweep(sweep, tmp_path, bodies_only):
     f5, f7 = by_key["figure5"], by_key["figure7"]
     assert f5.missing is None and [p.suffix for p in f5.paths] == [".png", ".pdf"]
     assert Image.open(f5.paths[0]).size[0] > 300
-    assert "cheetah: no co-evolving runs found" in f5.notes
+    assert f5.notes == []  # no cheetah runs: simply absent
     assert "walker n = 2" in f5.caption
-    assert f7.missing == ("no co-evolving runs with a best body: chain7: no co-evolving runs "
-                          "found; chain13: no co-evolving runs found")
+    assert f7.missing == "no runs of a robot whose bauplan evolves (the chains)"
     text = report.read_text()
     assert "](figure5.png)" in text and "**Figure 7: co-evolved chains** is not produced" in text
 
@@ -333,8 +332,7 @@ def test_body_panels_missing_without_bodies(tmp_path, bodies_only):
     _, results, report = analyse([tmp_path / "s"], tmp_path / "out", Options(**FAST))
     by_key = {r.key: r for r in results}
     assert by_key["figure5"].missing == ("no co-evolving runs with a best body: walker: 2 "
-                                         "co-evolving runs included, none has best.npz; cheetah: "
-                                         "no co-evolving runs found")
+                                         "co-evolving runs included, none has best.npz")
     assert not (tmp_path / "out" / "figure5.png").exists()
     assert "**Figure 5: co-evolved bodies** is not produced: no co-evolving runs" \
         in report.read_text()
