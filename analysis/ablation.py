@@ -24,8 +24,9 @@ from coevolve import numerics
 
 from . import load
 from .context import Options
+from .display import condition_sort_key
 from .report import fmt_num, fmt_p, md_table
-from .stats import MEASURES, a12, bootstrap_mean_ci, condition_sort_key, mann_whitney, rng_for
+from .stats import MEASURES, a12, bootstrap_mean_ci, mann_whitney, rng_for
 
 POOLED = "pooled"
 

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from .context import Context
-from .display import label, robot_sort_key
+from .display import CHAINS, THREE_WAY, label, ordered_robots, robot_display, robot_sort_key
 from .stats import bootstrap_mean_ci, rng_for
 
 RATE_BAND = 1.5  # "roughly constant": within this factor
@@ -52,14 +52,18 @@ class Claim:
         return f"{self.robot}: {label(self.a)} {verb} {label(self.b)}"
 
 
-PAPER_CLAIMS = [
-    *(c for robot in ("walker", "cheetah") for c in (
-        Claim(robot, "coevolving", "fixed", ">", "Fig. 2"),
-        Claim(robot, "coevolving", "pre_evolved", ">", "Fig. 4"),
-        Claim(robot, "pre_evolved", "fixed", "≈", "Fig. 4"))),
-    Claim("chain7", "coevolving", "pre_evolved", ">", "Fig. 6"),
-    Claim("chain13", "coevolving", "pre_evolved", ">", "Fig. 6"),
-]
+def paper_claims(robot: str) -> list[Claim]:
+    """The paper's difference claims for `robot`, by its family of comparisons in the paper
+    (`display`): a hand-designed bauplan (Walker2D, HalfCheetah: Figures 2 and 4) or an evolved
+    one (the chains: Figure 6); none for a robot the paper does not have."""
+    family = robot_display(robot).comparisons
+    if family == THREE_WAY:
+        return [Claim(robot, "coevolving", "fixed", ">", "Fig. 2"),
+                Claim(robot, "coevolving", "pre_evolved", ">", "Fig. 4"),
+                Claim(robot, "pre_evolved", "fixed", "≈", "Fig. 4")]
+    if family == CHAINS:
+        return [Claim(robot, "coevolving", "pre_evolved", ">", "Fig. 6")]
+    return []
 
 
 def _difference_claims(ctx: Context) -> list[dict]:
@@ -68,7 +72,7 @@ def _difference_claims(ctx: Context) -> list[dict]:
     tests = ctx.comparisons[ctx.comparisons["measure"] == "final_best_post_eval"]
     groups = ctx.groups[ctx.groups["measure"] == "final_best_post_eval"].set_index(
         ["robot", "condition"])["iqm"] if len(ctx.groups) else pd.Series(dtype=float)
-    for claim in PAPER_CLAIMS:
+    for claim in (c for robot in ordered_robots(tests["robot"]) for c in paper_claims(robot)):
         t = tests[(tests["robot"] == claim.robot) & (tests["a"] == claim.a)
                   & (tests["b"] == claim.b)]
         if t.empty:

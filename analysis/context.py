@@ -72,6 +72,9 @@ class Context:
             return f"{len(found)} runs found ({listed}), none included{hint}"
         if what == "variation":
             return f"{len(inc)} runs included but none has variation.csv"
+        if inc["n_generations"].gt(0).any():  # rows, but the first generation ends past the grid
+            return (f"{len(inc)} runs included but none has a generation by the grid's end "
+                    f"(the first ends at {inc['first_steps'].min():,.0f} steps)")
         return f"{len(inc)} runs included but none has generations.csv rows"
 
 

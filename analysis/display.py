@@ -12,7 +12,6 @@ needs to be shown its own way.
 
 from __future__ import annotations
 
-import functools
 import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -84,17 +83,15 @@ def _spare_color(name: str, taken: Iterable[RGB]) -> RGB:
     return spare[zlib.crc32(name.encode()) % len(spare)]
 
 
-@functools.cache
 def robot_display(name: str) -> RobotDisplay:
     """The one source of a robot's display facts; an unknown robot gets defaults, never an
-    error."""
+    error. Not cached: a registry pointed to here may learn robots while analysis runs."""
     if name in _ROBOTS:
         return _ROBOTS[name]
     return RobotDisplay(name, name, _spare_color(name, (r.color for r in _ROBOTS.values())),
                         UNKNOWN_ORDER)
 
 
-@functools.cache
 def condition_display(name: str) -> ConditionDisplay:
     """The one source of a condition's display facts; an unknown condition gets defaults."""
     if name in _CONDITIONS:

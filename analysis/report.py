@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import stats
 from .claims import claims_table
 from .context import Context, FigureResult
 from .display import condition_sort_key, label, robot_label, robot_sort_key
@@ -279,6 +280,9 @@ def _rel(path: Path, out: Path) -> str:
 
 def _method_md(ctx: Context) -> list[str]:
     o = ctx.options
+    level = f"{o.confidence:.0%}".replace("%", " %")
+    planned = stats.families(ctx.final, o.compare)
+    families = {r: planned[r] for r in sorted(planned, key=robot_sort_key)}
     spacing = (
         f"every {o.grid_step:g} steps" if o.grid_step else f"{o.grid_points} evenly spaced points"
     )
@@ -311,6 +315,17 @@ def _method_md(ctx: Context) -> list[str]:
         f"Bonferroni over the family of comparisons made for a robot on one measure (p × family "
         f"size, capped at 1); significance at α = {o.alpha:g} after correction; effect size "
         "Vargha–Delaney A12 = P(a > b) + 0.5 P(a = b).",
+        "- Comparisons, each robot's Bonferroni family ("
+        + ("chosen with `--compare`" if o.compare is not None else "the paper's for its "
+           "robots, every pair of the conditions of another robot, and a condition the paper "
+           "does not have against each other condition")
+        + "): " + ("; ".join(f"{robot}: " + ", ".join(f"{label(a)} vs {label(b)}" for a, b in pairs)
+                            for robot, pairs in families.items()) or "none") + ".",
+        f"- Robust aggregates (descriptive; no verdict depends on them): the interquartile mean "
+        f"(25 % trimmed at each end) with its {level} stratified-bootstrap percentile CI, and "
+        f"A12's {level} bootstrap percentile CI, each group's runs resampled independently "
+        f"(rliable's definitions), {o.resamples:,} resamples; seeds needed: Noether's formula "
+        "at the observed A12, α / family size, power 0.8.",
         f"- Random seed of every bootstrap: {o.seed} (each group draws from its own stream "
         "derived from the seed and the group's name, so results don't depend on order).",
     ]

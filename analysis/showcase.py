@@ -147,8 +147,8 @@ def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
     per["condition"] = per["condition"].map(label)
     lines = ["# The evolved robots", "",
              "Every finished run's best individual, played again on its 10 final re-test "
-             "episodes (`episodes.csv`); an episode lasts until the robot falls, at most 1000 "
-             "steps (16.5 s).", "",
+             "episodes (`episodes.csv`); an episode lasts at most 1000 steps (16.5 s), less "
+             "when the robot falls (its task's termination rule).", "",
              md_table(per, [("robot", "robot"), ("condition", "condition"), ("runs", "runs"),
                             ("episodes", "episodes"), ("median_steps", "median steps"),
                             ("mean_steps", "mean steps"), ("full_length", "1000 steps"),

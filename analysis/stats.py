@@ -215,11 +215,16 @@ def iqm_ci(scores: np.ndarray | Sequence[float], *, n_resamples: int,
 
 
 def a12_many(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """A12 of each row pair of `a` (k × n_a) and `b` (k × n_b), from ranks: (R_a − n_a(n_a + 1)
-    / 2) / (n_a n_b), R_a the sum of a's mid-ranks in the pooled row: `a12` row by row."""
-    na, nb = a.shape[1], b.shape[1]
-    ranks = sps.rankdata(np.concatenate([a, b], axis=1), axis=1)
-    return (ranks[:, :na].sum(axis=1) - na * (na + 1) / 2) / (na * nb)
+    """A12 of each row pair of `a` (k × n_a) and `b` (k × n_b): `a12` row by row, over all
+    pairs, in chunks of rows of at most a few million pairs."""
+    k, na, nb = a.shape[0], a.shape[1], b.shape[1]
+    out = np.empty(k)
+    step = max(1, 4_000_000 // max(1, na * nb))
+    for start in range(0, k, step):
+        x, y = a[start:start + step, :, None], b[start:start + step, None, :]
+        wins = (x > y).sum(axis=(1, 2)) + 0.5 * (x == y).sum(axis=(1, 2))
+        out[start:start + step] = wins / (na * nb)
+    return out
 
 
 def a12_ci(a: Sequence[float], b: Sequence[float], *, n_resamples: int,

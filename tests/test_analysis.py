@@ -878,7 +878,8 @@ def test_the_same_runs_draw_the_same_bytes(tmp_path):
     analyse([tmp_path / "runs"], tmp_path / "a", FAST)
     time.sleep(1.1)  # a creation date (whole seconds) would now differ
     analyse([tmp_path / "runs"], tmp_path / "b", FAST)
-    for name in ("figure2.pdf", "figure2.png", "figure3.pdf", "figure4.pdf"):
+    for name in ("figure2.pdf", "figure2.png", "figure3.pdf", "figure4.pdf", "seeds.pdf",
+                 "runs_walker_fixed.png", "runs_walker_coevolving.png"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
 
 
