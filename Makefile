@@ -9,7 +9,7 @@ SWEEPS ?=
 install: ## create .venv and install coevolve with its dev extra
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make install PYTHON=...)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet --upgrade pip 'setuptools>=77'  # the build requirement, for builds without isolation too
 	$(PY) -m pip install --quiet -e '.[dev]'
 
 test: ## the whole test suite (Slurm tests skip when no local cluster can be started)

@@ -35,10 +35,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from coevolve.config import CONFIG_DIR
 from coevolve.evolution.engine import Evolution, EvolutionSettings, Timings
 from coevolve.records import RunRecorder
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 FULL_ROBOT = "chain7"
 
 
@@ -51,7 +51,7 @@ def settings_for(robot: str, condition: str, workers: int, budget: int, extra: t
     from coevolve.config import plain, register, settings_from
 
     register()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name="config", overrides=[
             f"robot={robot}", f"condition={condition}", f"budget.steps={budget}",
             f"evaluation.workers={workers}", *extra])

@@ -1,8 +1,9 @@
-"""The single entry point: `python -m coevolve [overrides]` for one run, `-m` for a sweep.
+"""The single entry point: `coevolve [overrides]` (or `python -m coevolve`) for one run, `-m` for
+a sweep.
 
 Repeat a run from its saved config (the same results, in a new directory):
 
-    python -m coevolve --config-dir <run>/.hydra --config-name config hydra.run.dir=<new dir>
+    coevolve --config-dir <run>/.hydra --config-name config hydra.run.dir=<new dir>
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ log = logging.getLogger("coevolve")
 register()
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="config")
+@hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> dict | None:
     from coevolve.rundir import HydraRecord
     from coevolve.runner import run  # after Hydra: `--help` and `--cfg` stay fast
@@ -46,8 +47,8 @@ def main(cfg: DictConfig) -> dict | None:
 def saved_config_args(argv: list[str]) -> list[str]:
     """argv with `--config-dir <a run's .hydra>` turned into `--config-path <its absolute path>`.
 
-    Hydra searches the app's conf/ before a --config-dir, so conf/config.yaml would shadow the
-    run's saved config.yaml and the defaults would run instead of the saved experiment. As the
+    Hydra searches the app's coevolve/conf/ before a --config-dir, so its config.yaml would shadow
+    the run's saved config.yaml and the defaults would run instead of the saved experiment. As the
     primary config directory, the saved record is what composes (typed by the schema in `main`),
     with REPEAT_HYDRA.
     """
@@ -71,12 +72,17 @@ def saved_config_args(argv: list[str]) -> list[str]:
 
 # The saved record is a task config: Hydra's own settings come from its defaults, which write
 # .hydra/ and open the log file before the run layer can refuse a directory. Leave both to it,
-# as conf/config.yaml does.
+# as coevolve/conf/config.yaml does.
 REPEAT_HYDRA = ["hydra.output_subdir=null", "~hydra.job_logging.handlers.file",
                 "hydra.job_logging.root.handlers=[console]"]
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The `coevolve` command, the same as `python -m coevolve`."""
     numerics.ensure_pinned()  # re-executes under CPU-independent numerics, before any result
     sys.argv = saved_config_args(sys.argv)
     main()
+
+
+if __name__ == "__main__":
+    cli()

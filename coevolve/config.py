@@ -29,6 +29,7 @@ from coevolve.world.settings import WorldSettings
 if TYPE_CHECKING:
     from coevolve.evolution.engine import EvolutionSettings
 
+CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # the app's config groups (package data)
 ROBOTS = ("walker", "cheetah", "chain7", "chain13")
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
 

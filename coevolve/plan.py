@@ -28,11 +28,10 @@ from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
 from coevolve import throughput
-from coevolve.config import available_cores, plain, register, typed, validate
+from coevolve.config import CONFIG_DIR, available_cores, plain, register, typed, validate
 from coevolve.sweep import expand, is_hydra_override
 from coevolve.throughput import Speed, Throughput
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 THEN = "--then"
 ASSUMES = (
     "assumes: every episode runs its full world.max_steps (the paper-scale steady state), so a "
@@ -100,7 +99,7 @@ def sweep_jobs(overrides: Sequence[str], workers: int | None) -> Sweep:
     task = [o for o in overrides if not is_hydra_override(o)]
     composed: dict[tuple[str, ...], Job] = {}
     jobs = []
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         for job in expand(task):
             rest = tuple(o for o in job if not o.startswith("seed="))
             if rest not in composed:

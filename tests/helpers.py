@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from coevolve.config import CONFIG_DIR
 from coevolve.records import WALL_CLOCK_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
 PYTHON = sys.executable
 WALL_CLOCK = WALL_CLOCK_COLUMNS
 
@@ -43,7 +43,7 @@ def compose(overrides: Iterable[str]):
     from coevolve.config import register
 
     register()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return hydra_compose(config_name="config", overrides=list(overrides))
 
 

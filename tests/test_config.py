@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 from coevolve.__main__ import REPEAT_HYDRA, saved_config_args
 from coevolve.config import (
     CONDITIONS,
+    CONFIG_DIR,
     ROBOTS,
     ConfigError,
     available_cores,
@@ -28,12 +29,11 @@ from coevolve.config import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
 
 
 def composed(*overrides: str, hydra: bool = False):
     register()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return compose(config_name="config", overrides=list(overrides),
                        return_hydra_config=hydra)
 

@@ -18,11 +18,11 @@ import pytest
 from PIL import Image
 
 from coevolve import render
+from coevolve.config import CONFIG_DIR
 from coevolve.evolution.evaluation import Evaluator
 from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.world import Simulator
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 RUN = ("robot=walker", "condition=coevolving", "budget.steps=2500", "es.pairs=5",
        "evaluation.workers=1")
 SMALL = (64, 48)
@@ -37,7 +37,7 @@ def _run(run_dir: Path, seed: int) -> Path:
 
     register()
     overrides = [*RUN, f"seed={seed}"]
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name="config", overrides=overrides)
     run(cfg, run_dir, overrides)
     return run_dir

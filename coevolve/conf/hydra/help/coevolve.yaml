@@ -3,7 +3,7 @@ header: |
   coevolve: body and brain co-evolution with OpenAI-ES on PyBullet locomotors
   (Pagliuca & Nolfi, "The Dynamic of Body and Brain Co-Evolution").
 footer: |
-  Examples:
+  Examples (`coevolve ...` is the same command as `python -m coevolve ...`):
     python -m coevolve                                   # one smoke run: walker, fixed, seed 0
     python -m coevolve robot=cheetah condition=coevolving seed=3 budget=demo
     python -m coevolve -m robot=walker,cheetah condition=fixed,coevolving seed='range(20)' budget=paper
