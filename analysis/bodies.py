@@ -21,25 +21,23 @@ from coevolve import rundir
 
 from . import load
 from .context import Context, FigureResult
-from .figures import DPI, register_figure, robot_label
+from .figures import DPI, register_figure, robot_facts, robot_label
 
 CONDITION = "coevolving"
 WIDTH = 1300  # pixels (6.5 in at the figures' 200 dpi): pictures are tiled in rows this wide
 TITLE_POINTS, LABEL_POINTS = 8, 5.5
-#: picture size (pixels) per robot: walkers are tall, chains long
-PIXELS = {"walker": (150, 190), "cheetah": (240, 160), "chain7": (260, 160),
-          "chain13": (300, 160)}
-OPTION_KEYS = ("change_rate", "angle_range", "limit_range", "start_lift")
 
 
 def _body_options(row: pd.Series) -> dict[str, float]:
     """The run's body variation ranges from its (flattened) config."""
-    out = {}
-    for k in OPTION_KEYS:
-        v = row.get(f"robot.{k}")
-        if v is not None and not (isinstance(v, float) and math.isnan(v)):
-            out[k] = float(v)
-    return out
+    from coevolve.robots import body_options
+
+    robot = {k.removeprefix("robot."): v for k, v in row.items()
+             if isinstance(k, str) and k.startswith("robot.")
+             and v is not None and not (isinstance(v, float) and math.isnan(v))}
+    robot["options"] = {k.removeprefix("options."): v for k, v in robot.items()
+                        if k.startswith("options.")}
+    return dict(body_options(robot))
 
 
 def _read_best(row: pd.Series) -> tuple[np.ndarray, float, str | None] | None:
@@ -97,8 +95,8 @@ def _entries(ctx: Context, robot: str, notes: list[str]) -> list[dict[str, Any]]
 def _pictures(robot: str, entries: list[dict[str, Any]],
               notes: list[str]) -> list[tuple[str, np.ndarray]]:
     """(label, image) of the hand-designed body and of each entry, at one scale."""
-    from coevolve.body import make_body
     from coevolve.render import render_bodies
+    from coevolve.robots import make_body
 
     bodies: dict[tuple, Any] = {}
 
@@ -121,7 +119,7 @@ def _pictures(robot: str, entries: list[dict[str, Any]],
         items.append((body, genes))
         seed = "?" if e["seed"] is None else e["seed"]
         labels.append(f"seed {seed} · post-eval {e['post_eval']:.1f}")
-    images = render_bodies(items, PIXELS.get(robot, (240, 160)))
+    images = render_bodies(items, robot_facts(robot).picture)
     return list(zip(labels, images, strict=True))
 
 

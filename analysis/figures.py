@@ -10,6 +10,7 @@ generator: ``@register_figure`` on a function ``(Context, Path) -> FigureResult`
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -31,12 +32,6 @@ CONDITION_COLORS: dict[str, tuple[float, float, float]] = {
     "pre_evolved": _PALETTE[2],
 }
 CONDITION_LABELS = {"fixed": "fixed", "coevolving": "co-evolving", "pre_evolved": "pre-evolved"}
-ROBOT_LABELS = {
-    "walker": "Walker2D",
-    "cheetah": "HalfCheetah",
-    "chain7": "7-element chain",
-    "chain13": "13-element chain",
-}
 PANEL_WIDTH = 3.4  # inches: one paper column per panel
 PANEL_HEIGHT = 2.5
 DPI = 200
@@ -64,8 +59,27 @@ def label(condition: str) -> str:
     return CONDITION_LABELS.get(condition, condition)
 
 
+@dataclass(frozen=True)
+class RobotFacts:
+    """How figures show a robot: its label, and the pixels of one picture of its body."""
+
+    label: str
+    picture: tuple[int, int] = (240, 160)
+
+
+def robot_facts(robot: str) -> RobotFacts:
+    """A robot's display facts, from its registration (coevolve.robots); a robot no installed
+    package registers (runs read from elsewhere) is shown by its name."""
+    from coevolve import robots
+
+    if robot not in robots.ROBOTS:
+        return RobotFacts(robot)
+    registered = robots.robot(robot)
+    return RobotFacts(registered.label, registered.picture)
+
+
 def robot_label(robot: str) -> str:
-    return ROBOT_LABELS.get(robot, robot)
+    return robot_facts(robot).label
 
 
 def missing_notes(ctx: Context, robots: list[str], conditions: list[str], what: str) -> list[str]:

@@ -37,7 +37,7 @@ from coevolve.evolution import evaluation
 from coevolve.evolution.engine import Evolution, EvolutionSettings, evaluator_spec
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator
 from coevolve.evolution.genome import Genome
-from coevolve.world import Simulator
+from coevolve.robots import simulator
 
 ROBOTS = ("walker", "chain7")
 CONDITIONS = ("fixed", "coevolving")
@@ -69,7 +69,7 @@ def efficiency(settings: EvolutionSettings) -> tuple[float, float]:
     the same phases of the machine. Steady: not the first WARMUP generations, not the last."""
     seconds: list[float] = []
     bare: list[tuple[int, float]] = []
-    sim = Simulator(settings.robot, camera=False)
+    sim = simulator(settings.robot, camera=False)
     rng = np.random.default_rng(0)
 
     def interleave(evo: Evolution) -> None:

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pybullet as pb
 
-from coevolve.body import ROBOTS
+from coevolve.robots import names, simulator
 from coevolve.world import Simulator
 
 STEPS_PER_REPEAT = 3000
@@ -88,7 +88,7 @@ def rebuild_rss_growth(robot: str, n: int, bodies: int = 1000) -> list[float]:
     """Resident memory growth (MB) after each fifth of `n` builds cycling through `bodies`
     random bodies (1: the same body every time, restarted), on the path evolution's workers
     take, counted from after 200 warm-up builds."""
-    with Simulator(robot, camera=False) as sim:
+    with simulator(robot, camera=False) as sim:
         rng = np.random.default_rng(2)
         genes = rng.normal(0, 0.5, (bodies, sim.body.n_genes))
         for i in range(200):
@@ -105,8 +105,8 @@ def run(quick: bool = False) -> dict[str, float]:
     repeats = 3 if quick else 7
     figures: dict[str, float] = {}
     print(f"{'robot':8} {'ours steps/s':>13} {'bare steps/s':>13} {'ratio':>6} {'rebuild ms':>11}")
-    for robot in ROBOTS:
-        with Simulator(robot, camera=False) as sim:  # as evolution's workers run
+    for robot in names():
+        with simulator(robot, camera=False) as sim:  # as evolution's workers run
             ours, bare, ratio = loop_speeds(sim, repeats)
             rebuild = _rebuild_ms(sim, 50 if quick else 200, repeats)
         figures |= {f"env_steps_per_s_{robot}": round(ours, 1),

@@ -30,7 +30,6 @@ if TYPE_CHECKING:
     from coevolve.evolution.engine import EvolutionSettings
 
 CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # the app's config groups (package data)
-ROBOTS = ("walker", "cheetah", "chain7", "chain13")
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
 
 
@@ -61,7 +60,7 @@ class Seeding(Enum):
 
 @dataclass
 class RobotConfig:
-    name: str = MISSING  # one of ROBOTS (a plain string: it names run directories)
+    name: str = MISSING  # a registered robot (a plain string: it names run directories)
     change_rate: float = 0.2  # ± fraction of the hand-designed value (chains: 0.5)
     angle_range: float | None = None  # chains: ± default angle of an element, rad (135°)
     limit_range: float | None = None  # chains: ± each joint limit, rad (180°)
@@ -74,6 +73,8 @@ class RobotConfig:
     limit_penalty: float = 0.0  # per joint at a limit, per step
     floor_penalty: float = 0.0  # per element on the floor, per step
     energy_coef: float = 0.0  # per N·m of summed absolute torque, per step
+    # a plugin body's own options (its constructor's keywords beyond the ones above)
+    options: dict[str, float] | None = None
 
 
 @dataclass
@@ -223,7 +224,9 @@ def typed(cfg: DictConfig) -> DictConfig:
 
 def validate(cfg: DictConfig) -> None:
     """Range checks a schema cannot express; one message naming the key and what is allowed."""
-    for key, allowed_names in (("robot.name", ROBOTS), ("condition.name", CONDITIONS)):
+    from coevolve import robots  # the registry: loads the plugins, so only when validating
+
+    for key, allowed_names in (("robot.name", robots.names()), ("condition.name", CONDITIONS)):
         if OmegaConf.select(cfg, key) not in allowed_names:
             raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
                               f"one of {', '.join(allowed_names)}")
@@ -254,10 +257,15 @@ def validate(cfg: DictConfig) -> None:
     if not 0 <= fraction <= 1:
         raise ConfigError(f"brain.normaliser_fraction={fraction} is not allowed: it must be in "
                           "[0, 1]")
-    n = {"walker": 6, "cheetah": 6, "chain7": 6, "chain13": 12}[cfg.robot.name]
-    if len(cfg.robot.motor_coefs) != n:
+    robot = robots.robot(cfg.robot.name)
+    if len(cfg.robot.motor_coefs) != robot.n_motors:
         raise ConfigError(f"robot.motor_coefs has {len(cfg.robot.motor_coefs)} values; "
-                          f"{cfg.robot.name} has {n} motors")
+                          f"{robot.name} has {robot.n_motors} motors")
+    options = dict(robots.body_options(plain(cfg)["robot"]))
+    try:
+        robot.make_body(**options)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"robot: the body options {options} are not allowed: {err}") from None
     if cfg.condition.name == "pre_evolved":
         if (cfg.condition.source is None) == (cfg.condition.source_sweep is None):
             raise ConfigError("condition=pre_evolved needs exactly one of condition.source=<a "
@@ -279,9 +287,11 @@ class ValidateConfig(Callback):
     so this exits instead.)"""
 
     def _check(self, config: DictConfig) -> None:
+        from coevolve.registry import PluginError
+
         try:
             validate(typed(config))
-        except ConfigError as err:
+        except (ConfigError, PluginError) as err:
             raise SystemExit(f"coevolve: {err}") from None
 
     @staticmethod
@@ -320,21 +330,16 @@ def plain(cfg: DictConfig) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------- config -> the engine's settings
-def body_options(robot: dict[str, Any]) -> tuple[tuple[str, float], ...]:
-    """The robot group's body variation ranges that are set, as the body's keyword options."""
-    keys = ("change_rate", "angle_range", "limit_range", "start_lift")
-    return tuple((k, float(robot[k])) for k in keys if robot.get(k) is not None)
-
-
 def settings_from(cfg: dict[str, Any],
                   source: dict[str, Any] | None = None) -> EvolutionSettings:
     """Plain resolved config (and a pre-evolved source) -> the engine's settings."""
+    from coevolve import robots
     from coevolve.evolution.engine import EvolutionSettings  # the simulator: only to build a run
-    from coevolve.world import TASKS
 
     robot = cfg["robot"]
     task = dataclasses.replace(
-        TASKS[robot["name"]], power=robot["power"], motor_coefs=tuple(robot["motor_coefs"]),
+        robots.robot(robot["name"]).task, power=robot["power"],
+        motor_coefs=tuple(robot["motor_coefs"]),
         min_height=robot["min_height"], max_pitch=robot["max_pitch"],
         fall_links=tuple(robot["fall_links"]), limit_penalty=robot["limit_penalty"],
         floor_penalty=robot["floor_penalty"], energy_coef=robot["energy_coef"])
@@ -351,4 +356,4 @@ def settings_from(cfg: dict[str, Any],
         squash=source["squash"] if source else cfg["body"]["squash"],
         world=WorldSettings(**cfg["world"]),
         source_body=tuple(source["genes"]) if source else None,
-        task=task, body_options=body_options(robot), seeding=cfg["seeding"])
+        task=task, body_options=robots.body_options(robot), seeding=cfg["seeding"])

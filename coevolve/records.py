@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from coevolve import rundir
-from coevolve.body import make_body
 from coevolve.evolution.engine import Individual
+from coevolve.robots import make_body
 from coevolve.rundir import (  # noqa: F401 - the contract's columns, as the tests import them
     FINAL,
     FINAL_HISTORY,

@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 import pybullet as pb
 
-from coevolve import numerics, rundir
-from coevolve.body import ROBOTS, Body, make_body
+from coevolve import numerics, robots, rundir
+from coevolve.body import Body
 from coevolve.evolution.engine import EvolutionSettings, Individual
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
 from coevolve.evolution.seeds import Purpose, seed_for
@@ -303,7 +303,7 @@ def render_bodies(items: Sequence[tuple[Body, np.ndarray | Sequence[float]]],
     try:
         for body, _ in items:
             if id(body) not in sims:
-                sims[id(body)] = Simulator(body)
+                sims[id(body)] = Simulator(body, task=robots.robot(body.robot).task)
         extents, lifts = [], []
         for body, genes in items:
             sim = sims[id(body)]
@@ -330,7 +330,7 @@ def render_bodies(items: Sequence[tuple[Body, np.ndarray | Sequence[float]]],
 def run_body(run_dir: str | Path) -> Body:
     """The body builder of a run: its robot, squash and variation ranges."""
     s = run_settings(Path(run_dir))
-    return make_body(s.robot, s.squash, **dict(s.body_options))
+    return robots.make_body(s.robot, s.squash, **dict(s.body_options))
 
 
 # --------------------------------------------------------------------------------- episodes
@@ -490,7 +490,7 @@ def parser() -> argparse.ArgumentParser:
         "by default the post-evaluation episodes, whose mean return equals best.npz's post_eval.")
     p.add_argument("run", metavar="RUN_DIR",
                    help="a run directory (with --default also a robot name: "
-                   + ", ".join(ROBOTS) + ")")
+                   + ", ".join(robots.names()) + ")")
     p.add_argument("--episodes", type=int, default=1,
                    help="episodes to render (default: %(default)s); the post-evaluation episodes "
                    "0..N-1 unless --seed or --final")
@@ -535,12 +535,12 @@ def _default(args: argparse.Namespace) -> int:
     if target.is_dir():
         body = run_body(target)
         path = (Path(args.out) if args.out else target / "render") / "body_default.png"
-    elif args.run in ROBOTS:
-        body = make_body(args.run)
+    elif args.run in robots.ROBOTS:
+        body = robots.make_body(args.run)
         path = Path(args.out or ".") / f"{args.run}_default.png"
     else:
         raise RenderError(f"{args.run}: neither a run directory nor a robot "
-                          f"({', '.join(ROBOTS)})")
+                          f"({', '.join(robots.names())})")
     path = save_png(render_bodies([(body, body.zeros())], args.size)[0], path)
     print(f"render: {body.robot} hand-designed body -> {path}")
     return 0
@@ -573,7 +573,7 @@ def _render(args: argparse.Namespace) -> int:
     print(f"render: {run.dir}: {s.robot} {s.condition} seed {s.seed}, best individual of "
           f"generation {run.best.generation} (post-evaluation {run.best.post_eval!r})")
     t0 = time.perf_counter()
-    body = make_body(s.robot, s.squash, **dict(s.body_options))
+    body = robots.make_body(s.robot, s.squash, **dict(s.body_options))
     body_png = save_png(render_bodies([(body, run.best.body)], args.size)[0], out / "body.png")
     print(f"render: best body -> {body_png} ({time.perf_counter() - t0:.2f} s)")
 

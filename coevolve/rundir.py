@@ -627,7 +627,7 @@ def identity_disagreements(run_dir: Path, config: dict[str, Any] | None,
                            prov: dict[str, Any] | None) -> list[str]:
     """Where the robot, condition or seed of `.hydra/config.yaml`, provenance.json and the
     directory's name (`<robot>/<condition>/seed_<seed>`) disagree."""
-    from coevolve.body import ROBOTS
+    from coevolve.robots import ROBOTS
 
     path = Path(run_dir).absolute()
     said: dict[str, dict[str, Any]] = {"robot": {}, "condition": {}, "seed": {}}

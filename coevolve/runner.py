@@ -23,6 +23,7 @@ from coevolve import numerics, provenance, rundir, tracking
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, validate
 from coevolve.evolution.engine import Evolution
 from coevolve.records import RunRecorder
+from coevolve.robots import PAPER_BODY_KEYS
 from coevolve.rundir import FINAL, HydraRecord, RunDirError, WriteError
 
 log = logging.getLogger("coevolve")
@@ -69,7 +70,7 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
         raise RunError(f"{where} is finished but has no {rundir.BEST_BODY} or {rundir.BEST}")
     genes = best["body_genes"].tolist()
     src_robot = (prov.get("config") or {}).get("robot", {})
-    for key in ("change_rate", "angle_range", "limit_range", "start_lift"):
+    for key in (*PAPER_BODY_KEYS, "options"):  # what builds the bodies
         if src_robot.get(key) != cfg["robot"].get(key):
             raise RunError(f"{where} built its bodies with robot.{key}={src_robot.get(key)}; "
                            f"this run has robot.{key}={cfg['robot'].get(key)}")

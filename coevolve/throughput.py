@@ -115,10 +115,12 @@ def _episode_seconds(robot: str, lengths: Sequence[int], bodies: int) -> list[fl
     from coevolve.brain import Network
     from coevolve.config import BrainConfig
     from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
-    from coevolve.world import TASKS, WorldSettings
+    from coevolve.robots import robot as registered
+    from coevolve.world import WorldSettings
 
     # the fall rules off: a random brain falls at once, and the episode must run its length
-    task = dataclasses.replace(TASKS[robot], fall_links=(), min_height=None, max_pitch=None)
+    task = dataclasses.replace(registered(robot).task, fall_links=(), min_height=None,
+                               max_pitch=None)
     brain_cfg = BrainConfig()
     evaluators = [Evaluator(EvaluatorSpec(robot, "tanh", WorldSettings(max_steps=n),
                                           brain_cfg.hidden, brain_cfg.action_noise, task))

@@ -10,10 +10,11 @@ import pybullet as pb
 import pybullet_data
 import pytest
 
-from coevolve.body import ROBOTS, make_body
 from coevolve.body.mjcf import fmt
-from coevolve.world.tasks import TASKS
+from coevolve.robots import make_body
+from coevolve.robots import robot as registered
 
+ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
 GENE_COUNTS = {"walker": 14, "cheetah": 34, "chain7": 32, "chain13": 62}
 
 
@@ -75,7 +76,7 @@ def test_extreme_genes_give_a_loadable_robot(robot, client, tmp_path):
         uid = load(client, body.mjcf(np.full(body.n_genes, sign * 1e6)), tmp_path)
         hinges = [info for info in links(client, uid).values() if info["type"] == pb.JOINT_REVOLUTE]
         n_active = sum(1 for info in hinges if not info["joint"].startswith("ignore"))
-        assert n_active == TASKS[robot].n_actions
+        assert n_active == registered(robot).task.n_actions
 
 
 def ours_and_reference(client: int, tmp_path, robot: str, reference_file: str):
@@ -118,7 +119,7 @@ def test_zero_gene_cheetah_matches_half_cheetah_xml(client, tmp_path):
 def test_zero_gene_chain_is_a_straight_line_of_identical_elements(robot, client, tmp_path):
     body = make_body(robot)
     uid = load(client, body.mjcf(body.zeros()), tmp_path)
-    elements = TASKS[robot].contact_links
+    elements = registered(robot).task.contact_links
     info = links(client, uid)
     masses = [info[name]["mass"] for name in elements]
     assert masses == pytest.approx([masses[0]] * len(elements), rel=1e-9)
@@ -187,8 +188,9 @@ def test_bad_genes_get_one_clear_message(bad, message):
 
 
 def test_unknown_robot_and_squash_are_named():
-    with pytest.raises(ValueError, match="unknown robot 'hopper'; allowed: walker, cheetah"):
-        make_body("hopper")
+    with pytest.raises(ValueError, match="unknown robot 'hexapod'; registered: chain13, chain7, "
+                       "cheetah, walker"):
+        make_body("hexapod")
     with pytest.raises(ValueError, match="unknown body squash 'sigmoid'; allowed: tanh, clip"):
         make_body("walker", "sigmoid")
 

@@ -19,7 +19,6 @@ from coevolve.__main__ import REPEAT_HYDRA, saved_config_args
 from coevolve.config import (
     CONDITIONS,
     CONFIG_DIR,
-    ROBOTS,
     ConfigError,
     available_cores,
     plain,
@@ -29,6 +28,7 @@ from coevolve.config import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
 
 
 def composed(*overrides: str, hydra: bool = False):

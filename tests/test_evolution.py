@@ -33,15 +33,16 @@ from helpers import (
     variations,
 )
 
-from coevolve.body import ROBOTS, make_body
 from coevolve.brain import Network
 from coevolve.config import plain, settings_from
 from coevolve.evolution import engine
 from coevolve.evolution.engine import Evolution
 from coevolve.evolution.seeds import Purpose, run_stream, seed_for
 from coevolve.records import GENERATION_COLUMNS, VARIATION_COLUMNS, WALL_CLOCK_COLUMNS, RunRecorder
+from coevolve.robots import make_body
 from coevolve.runner import RunError, load_source
 
+ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
 # the columns docs/run-directory.md promises (more may be added)
 CONTRACT_COLUMNS = ("generation", "steps", "fitness_best", "fitness_mean", "fitness_centroid",

@@ -69,7 +69,8 @@ def test_the_wheel_carries_every_config_and_the_command(wheel):
                for p in (ROOT / "coevolve" / "conf").rglob("*.yaml")}
     assert in_tree and in_tree <= shipped
     assert "__init__.py" in shipped  # Hydra reads pkg:// config dirs only from a package
-    assert not [n for n in names if n.startswith(("hydra_plugins", "tests", "results"))]
+    assert "hydra_plugins/coevolve_conf/__init__.py" in names  # plugins' config groups
+    assert not [n for n in names if n.startswith(("tests", "results", "examples"))]
     (points,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
     text = zipfile.ZipFile(wheel).read(points).decode()
     assert "coevolve = coevolve.__main__:cli" in text

@@ -21,6 +21,7 @@ from coevolve import render
 from coevolve.config import CONFIG_DIR
 from coevolve.evolution.evaluation import Evaluator
 from coevolve.evolution.seeds import Purpose, seed_for
+from coevolve.robots import simulator
 from coevolve.world import Simulator
 
 RUN = ("robot=walker", "condition=coevolving", "budget.steps=2500", "es.pairs=5",
@@ -118,7 +119,7 @@ def test_episode_frames_are_the_size_asked_not_blank_and_move(run_dir):
 
 def test_a_still_scene_renders_identically():
     """Frames differ because the robot moves, not because rendering is noisy."""
-    sim = Simulator("walker")
+    sim = simulator("walker")
     try:
         robot, _ = sim.build(sim.body.zeros())
         render.prepare(sim.client, robot.uid, robot.plane)
@@ -164,7 +165,7 @@ def test_default_body_of_the_run_and_of_a_robot(run_dir, tmp_path):
 
 
 def test_bodies_share_one_scale():
-    from coevolve.body import make_body
+    from coevolve.robots import make_body
 
     body = make_body("walker")
     big = np.full(body.n_genes, 3.0)  # every gene at the top of its range: a bigger walker

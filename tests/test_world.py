@@ -8,10 +8,11 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from coevolve.body import ROBOTS, make_body
+from coevolve.robots import make_body, simulator
 from coevolve.world import SimulationError, Simulator, WorldSettings, episode
 from coevolve.world.episode import motor_torques
 
+ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
 SIZES = {"walker": (22, 6), "cheetah": (26, 6), "chain7": (27, 6), "chain13": (45, 12)}
 
 
@@ -26,7 +27,7 @@ def random_linear(sim: Simulator, seed: int = 0, scale: float = 0.5):
 
 @pytest.fixture(scope="module")
 def sims():
-    made = {robot: Simulator(robot) for robot in ROBOTS}
+    made = {robot: simulator(robot) for robot in ROBOTS}
     yield made
     for sim in made.values():
         sim.close()
@@ -64,7 +65,7 @@ def test_cheetah_random_policy_terminates_early(sims):
 def test_chain_runs_the_full_episode_and_pays_per_element_on_the_floor(robot):
     # without the speed penalty (the locked joints snap back from their initial perturbation,
     # whipping the chain's ends), a chain lying on the floor pays 0.1 per element per step
-    with Simulator(robot, WorldSettings(speed_penalty=0.0)) as sim:
+    with simulator(robot, WorldSettings(speed_penalty=0.0)) as sim:
         result = sim.episode(sim.body.zeros(), zero(sim.n_actions), seed=0)
     assert result.steps == 1000
     elements = len(sim.task.contact_links)
@@ -92,7 +93,7 @@ def test_same_genes_and_seed_give_the_same_trajectory_whatever_ran_before(robot,
     sim = sims[robot]
     genes = np.random.default_rng(1).normal(0, 0.3, sim.body.n_genes)
     first = sim.episode(genes, random_linear(sim), seed=(7, 1), max_steps=300, record=True)
-    other = Simulator("cheetah" if robot != "cheetah" else "walker")
+    other = simulator("cheetah" if robot != "cheetah" else "walker")
     for s in range(3):  # other bodies, other episodes, another client in the same process
         sim.episode(np.random.default_rng(s).normal(0, 1, sim.body.n_genes), random_linear(sim, s),
                     seed=s)
@@ -137,10 +138,10 @@ def test_a_world_emptied_of_its_last_body_is_a_fresh_world_bit_for_bit(robot, re
     repeat; every episode on it equals the episode on a world made by resetSimulation with a
     body just loaded (camera or not), to the last bit."""
     monkeypatch.setattr(episode, "WORLD_REUSES", 1)  # a fresh world for every episode
-    with Simulator(robot) as sim:
+    with simulator(robot) as sim:
         fresh = _sequence(sim)
     monkeypatch.setattr(episode, "WORLD_REUSES", reuses)
-    with Simulator(robot, camera=False) as sim:
+    with simulator(robot, camera=False) as sim:
         reused = _sequence(sim)
     for k, ((ret, steps, obs), (ret2, steps2, obs2)) in enumerate(zip(fresh, reused,
                                                                         strict=True)):
@@ -162,9 +163,9 @@ def test_a_kept_body_restarts_exactly_as_a_new_one(robot):
     """After an episode that ends on the ground, building the same genes again keeps the body
     and gives the state of a body just loaded into a fresh world: joints, links, no contacts."""
     genes = np.random.default_rng(8).normal(0, 0.7, make_body(robot).n_genes)
-    with Simulator(robot) as fresh:
+    with simulator(robot) as fresh:
         expected = _world_state(fresh, fresh.build(genes)[0])
-    with Simulator(robot, camera=False) as sim:
+    with simulator(robot, camera=False) as sim:
         first, _ = sim.build(genes)
         sim.run(sim.reset(genes, seed=2), holding(sim, 2.0, 0.2), max_steps=150)
         assert pb.getContactPoints(physicsClientId=sim.client)  # it lies or stands on the plane

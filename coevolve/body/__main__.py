@@ -7,7 +7,8 @@ import sys
 
 import numpy as np
 
-from coevolve.body import ROBOTS, SQUASHES, make_body
+from coevolve.body import SQUASHES
+from coevolve.robots import make_body, names
 
 
 def table(robot: str, squash: str = "tanh", genes: np.ndarray | None = None) -> str:
@@ -24,7 +25,7 @@ def table(robot: str, squash: str = "tanh", genes: np.ndarray | None = None) -> 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m coevolve.body", description=__doc__)
-    parser.add_argument("robot", choices=ROBOTS)
+    parser.add_argument("robot", choices=names())
     parser.add_argument("--squash", choices=SQUASHES, default="tanh")
     parser.add_argument("--genes", help="comma-separated raw genes (default: all zeros)")
     parser.add_argument("--mjcf", action="store_true", help="print the MJCF instead")

@@ -21,7 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
-from coevolve.body import make_body
+from coevolve import robots
 from coevolve.brain import Network, Normaliser
 from coevolve.evolution.es import ESSettings, OpenAIES
 from coevolve.evolution.evaluation import (
@@ -33,7 +33,7 @@ from coevolve.evolution.evaluation import (
 from coevolve.evolution.genome import Genome
 from coevolve.evolution.seeds import CENTROID, Purpose, Seeding, chance, run_stream, seed_for
 from coevolve.rundir import CHECKPOINT, read_checkpoint, write_checkpoint
-from coevolve.world import TASKS, Task, WorldSettings
+from coevolve.world import Task, WorldSettings
 
 log = logging.getLogger("coevolve")
 
@@ -65,8 +65,8 @@ class EvolutionSettings:
             raise ValueError(f"budget.steps is {self.budget_steps}; it must be > 0")
         if self.workers < 1:
             raise ValueError(f"evaluation.workers is {self.workers}; it must be >= 1")
-        if self.robot not in TASKS:
-            raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(TASKS)}")
+        if self.robot not in robots.ROBOTS:
+            raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(robots.names())}")
         run_stream(self.seed, self.condition, self.seeding)  # refuses an unknown seeding
 
     @property
@@ -129,8 +129,9 @@ class Evolution:
         self.s = settings
         self.state_dir = Path(state_dir)
         self.recorder = recorder
-        body = make_body(settings.robot, settings.squash, **dict(settings.body_options))
-        task = settings.task or TASKS[settings.robot]
+        robot = robots.robot(settings.robot)
+        body = robot.make_body(settings.squash, **dict(settings.body_options))
+        task = settings.task or robot.task
         self.network = Network(task.n_obs, task.n_actions, settings.hidden)
         source = None if settings.source_body is None else np.array(settings.source_body)
         self.genome = Genome.make(settings.condition, self.network.n_params, body.n_genes, source)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from coevolve.body import make_body
+from coevolve import robots
 from coevolve.brain import Network, Policy
 from coevolve.world import Simulator, Task, WorldSettings
 
@@ -59,8 +59,10 @@ class Evaluator:
 
     def __init__(self, spec: EvaluatorSpec) -> None:
         self.spec = spec
-        body = make_body(spec.robot, spec.squash, **dict(spec.body_options))
-        self.sim = Simulator(body, spec.world, task=spec.task, camera=spec.camera)
+        # by name: a spawned worker finds the robot in its own registry (entry points)
+        robot = robots.robot(spec.robot)
+        body = robot.make_body(spec.squash, **dict(spec.body_options))
+        self.sim = Simulator(body, spec.world, task=spec.task or robot.task, camera=spec.camera)
         self.network = Network(self.sim.n_obs, self.sim.n_actions, spec.hidden)
 
     def __call__(self, task: EpisodeTask) -> EpisodeOutcome:

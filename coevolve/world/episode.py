@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as pb
 
-from coevolve.body import Body, BodyPlan, make_body
+from coevolve.body import Body, BodyPlan
 from coevolve.world.settings import WorldSettings
-from coevolve.world.tasks import TASKS, Task
+from coevolve.world.tasks import Task
 
 Controller = Callable[[np.ndarray], np.ndarray]
 Seed = int | Sequence[int] | np.random.SeedSequence
@@ -146,12 +146,12 @@ class Start:
 class Simulator:
     """A PyBullet DIRECT client that runs episodes of one robot."""
 
-    def __init__(self, robot: str | Body, settings: WorldSettings | None = None,
-                 squash: str = "tanh", task: Task | None = None, camera: bool = True) -> None:
+    def __init__(self, body: Body, settings: WorldSettings | None = None, *, task: Task,
+                 camera: bool = True) -> None:
         """`camera=False`: no renderer in this client (evolution's workers never take a picture),
         so loading a body does not also build the meshes and textures a camera would draw."""
-        self.body = robot if isinstance(robot, Body) else make_body(robot, squash)
-        self.task: Task = task or TASKS[self.body.robot]
+        self.body = body
+        self.task = task
         if self.task.robot != self.body.robot:
             raise ValueError(f"task of {self.task.robot!r} given for a {self.body.robot} body")
         self.settings = settings or WorldSettings()
