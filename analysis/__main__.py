@@ -11,6 +11,24 @@ from coevolve import numerics
 from .context import Options
 
 
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """`0-9`, `0,2,5-7` -> the seeds, ascending; anything else is one clear error."""
+    seeds: set[int] = set()
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
+            first, last = int(lo), int(hi if sep else lo)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: seeds are non-negative integers and ranges, e.g. 0-9 or 0,2,5-7"
+            ) from None
+        if first < 0 or last < first:
+            raise argparse.ArgumentTypeError(f"{part.strip()!r}: a range runs from a seed >= 0 "
+                                             "up to a larger one, e.g. 0-9")
+        seeds.update(range(first, last + 1))
+    return tuple(sorted(seeds))
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m analysis",
@@ -36,6 +54,9 @@ def parser() -> argparse.ArgumentParser:
                    help="a milestone: analyse every run as it stood when it finished this "
                    "budget, also after it was extended (its rows up to then, the re-test made "
                    "then); runs that have not finished it are left out as unfinished")
+    p.add_argument("--seeds", type=parse_seeds, default=None, metavar="SEEDS",
+                   help="analyse only these seeds, e.g. 0-9 or 0,2,5-7 (default: every seed "
+                   "found); the others are listed as excluded")
     p.add_argument("--alpha", type=float, default=Options.alpha,
                    help="significance level after Bonferroni (default: %(default)s)")
     return p
@@ -54,7 +75,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     options = Options(
         include_unfinished=args.include_unfinished, resamples=args.resamples,
         curve_resamples=args.curve_resamples, seed=args.seed, grid_points=args.grid_points,
-        grid_step=args.grid_step, alpha=args.alpha, budget=args.budget,
+        grid_step=args.grid_step, alpha=args.alpha, budget=args.budget, seeds=args.seeds,
     )
     try:
         ctx, figures, report = analyse(args.dirs, args.out, options)

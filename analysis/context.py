@@ -29,6 +29,7 @@ class Options:
     confidence: float = 0.9
     alpha: float = 0.05
     budget: float | None = None  # a milestone: every run as it stood when it finished this budget
+    seeds: tuple[int, ...] | None = None  # only these seeds (None: every seed found)
 
 
 @dataclass

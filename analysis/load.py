@@ -9,7 +9,7 @@ file, or whose config, provenance and directory name disagree on what it is, is 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -268,8 +268,10 @@ class Selection:
     include_unfinished: bool
 
 
-def select(data: Dataset, include_unfinished: bool = False) -> Selection:
-    """Finished runs only by default; with `include_unfinished`, failed and unfinished runs too.
+def select(data: Dataset, include_unfinished: bool = False,
+           seeds: Collection[int] | None = None) -> Selection:
+    """Finished runs only by default; with `include_unfinished`, failed and unfinished runs too;
+    with `seeds`, only runs of those seeds (a milestone of a study that added seeds later).
 
     Runs whose robot or condition cannot be identified, or with a problem (a damaged file, a
     config, provenance and directory name that disagree), are always left out. Warnings cover what
@@ -279,8 +281,10 @@ def select(data: Dataset, include_unfinished: bool = False) -> Selection:
     runs = data.runs
     known = runs["robot"].notna() & runs["condition"].notna()
     sound = runs["problem"].isna()
-    keep = known & sound & (runs["status"].eq(FINISHED) | include_unfinished)
+    chosen = runs["seed"].isin(list(seeds)) if seeds is not None else pd.Series(True, runs.index)
+    keep = known & sound & chosen & (runs["status"].eq(FINISHED) | include_unfinished)
     included, excluded = runs[keep], runs[~keep].copy()
+    excluded.loc[~chosen[~keep], "reason"] = "seed not among the analysed seeds (--seeds)"
     excluded.loc[~known[~keep], "reason"] = "robot or condition unknown (no config/provenance)"
     damaged = ~sound[~keep]
     excluded.loc[damaged, "reason"] = excluded.loc[damaged, "problem"]

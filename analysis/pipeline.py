@@ -42,7 +42,7 @@ def compute(data: Dataset, options: Options | None = None) -> Context:
     """All statistics of the selected runs (no files written)."""
     options = options or Options()
     t0 = time.perf_counter()
-    sel = select(data, options.include_unfinished)
+    sel = select(data, options.include_unfinished, options.seeds)
     ids = set(sel.included["run_id"])
     grids = grids_for(sel.included, options)
 

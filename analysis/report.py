@@ -47,6 +47,17 @@ def fmt_num(x: object, digits: int = 4) -> str:
     return str(x)
 
 
+def _seed_ranges(seeds: Sequence[int]) -> str:
+    """(0, 1, 2, 5) -> 'seeds 0-2, 5'."""
+    parts: list[str] = []
+    for s in sorted(seeds):
+        if parts and parts[-1].split("-")[-1] == str(s - 1):
+            parts[-1] = f"{parts[-1].split('-')[0]}-{s}"
+        else:
+            parts.append(str(s))
+    return "seeds " + ", ".join(parts)
+
+
 def md_table(df: pd.DataFrame, columns: Sequence[tuple[str, str]] | None = None) -> str:
     """A Markdown table of `df`; `columns` = [(column, header), ...] (default: all, as named)."""
     columns = columns or [(c, c) for c in df.columns]
@@ -247,6 +258,9 @@ def _method_md(ctx: Context) -> list[str]:
                   "also if it has been extended since (its rows up to that generation, the "
                   "re-test made then, from `final_history.json`); runs that had not finished it "
                   "are left out."] if o.budget is not None else [])
+    if o.seeds is not None:
+        milestone.append(f"- Seeds: only {_seed_ranges(o.seeds)} (`--seeds`); runs of other "
+                         "seeds are listed as excluded.")
     return [
         "## Method",
         "",
