@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from coevolve import numerics
 from coevolve.config import register, typed
+from coevolve.stopping import Interrupted, stop_signals
 
 log = logging.getLogger("coevolve")
 register()
@@ -33,7 +34,10 @@ def main(cfg: DictConfig) -> dict | None:
     record = HydraRecord(OmegaConf.to_yaml(cfg), OmegaConf.to_yaml(hc.overrides.task),
                          OmegaConf.to_yaml(HydraConfig.instance().cfg))
     try:
-        return run(typed(cfg), hc.runtime.output_dir, list(hc.overrides.task), record)
+        with stop_signals():  # in the job's own process too (joblib, submitit)
+            return run(typed(cfg), hc.runtime.output_dir, list(hc.overrides.task), record)
+    except Interrupted as stop:  # recorded in the run directory, said in one line: no traceback
+        raise SystemExit(stop.exit_code) from None
     except Exception as err:
         if hc.mode != RunMode.MULTIRUN:
             raise
@@ -79,4 +83,8 @@ REPEAT_HYDRA = ["hydra.output_subdir=null", "~hydra.job_logging.handlers.file",
 if __name__ == "__main__":
     numerics.ensure_pinned()  # re-executes under CPU-independent numerics, before any result
     sys.argv = saved_config_args(sys.argv)
-    main()
+    try:
+        with stop_signals():  # a basic launcher's sweep, and Hydra's own work around the run
+            main()
+    except Interrupted as stop:
+        sys.exit(stop.exit_code)

@@ -49,6 +49,9 @@ TRACKING = "mlflow.json"  # with logger=mlflow: the MLflow run this run continue
 JOBS = ".jobs"  # in a sweep directory: one record per job of the latest sweep command
 SWEEP_RECORD = "multirun.yaml"  # in a sweep directory: Hydra's record of the latest command
 DEFAULT_SUBDIR = "${robot.name}/${condition.name}/seed_${seed}"
+# provenance.json's status: interrupted is a stop signal's end (its last entry of
+# `interruptions` says which and where), which the same command continues
+RUN_STATES = ("running", "finished", "failed", "interrupted")
 
 GENERATION_COLUMNS = (
     "generation", "steps", "fitness_best", "fitness_mean", "fitness_centroid", "post_eval",
@@ -306,9 +309,9 @@ def read_provenance(run_dir: Path) -> dict[str, Any] | None:
     path = Path(run_dir) / PROVENANCE
     way_out = ("it is the run's record: restore it from a copy, or " + FRESH_START)
     prov = _object(path, read_json(path, way_out), way_out)
-    if prov is not None and prov.get("status") not in ("running", "finished", "failed"):
-        raise RunDirError(path, f"status {prov.get('status')!r} is not running, finished or "
-                          "failed", way_out)
+    if prov is not None and prov.get("status") not in RUN_STATES:
+        raise RunDirError(path, f"status {prov.get('status')!r} is not one of "
+                          + ", ".join(RUN_STATES), way_out)
     return prov
 
 

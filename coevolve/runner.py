@@ -24,6 +24,7 @@ from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, 
 from coevolve.evolution.engine import Evolution
 from coevolve.records import RunRecorder
 from coevolve.rundir import FINAL, HydraRecord, RunDirError, WriteError
+from coevolve.stopping import Interrupted
 
 log = logging.getLogger("coevolve")
 
@@ -275,6 +276,7 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
             log.warning("%s has rows but no checkpoint: computing it again from its first "
                         "generation (to the same rows)", run_dir)
     rundir.write_provenance(run_dir, prov)
+    evolution: Evolution | None = None
     try:
         # inside the try: a bad pre-evolved source marks this run failed, named in the summary
         source = frozen_body(resolved, prov)
@@ -289,7 +291,8 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
         recorder = RunRecorder(run_dir, settings.robot, settings.squash,
                                dict(settings.body_options))
         with tracking.tracked(resolved, run_dir, recorder) as recorder:  # logger=none: as it is
-            final = Evolution(settings, run_dir, recorder).run()
+            evolution = Evolution(settings, run_dir, recorder)
+            final = evolution.run()
         if final is None:  # the checkpoint says finished: killed before provenance said so,
             # or back at a budget it had finished when an extension began
             final = rundir.read_final(run_dir) or RunRecorder.reinstate_final_in(
@@ -298,25 +301,51 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
                 raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing "
                                f"(nor has {rundir.FINAL_HISTORY} a re-test of this budget); "
                                "restore final.json from a copy")
+    except Interrupted as stop:
+        _record(run_dir, prov | _interrupted(run_dir, prov, stop, evolution))
+        raise
     except BaseException as err:
         error = f"{type(err).__name__}: {err}"
-        if not isinstance(err, Exception):  # Ctrl-C, or submitit requeuing a timed-out job
-            error = f"interrupted ({error}); the same command resumes it"
+        if not isinstance(err, Exception):  # SystemExit, or a KeyboardInterrupt from elsewhere
+            error = f"stopped ({error}); the same command resumes it"
         try:
             steps = _steps_done(run_dir)
         except RunDirError:  # the damaged rows are the error itself
             steps = prov.get("steps_done")
-        prov |= {"status": "failed", "error": error, "ended": provenance.now(),
-                 "steps_done": steps}
-        try:
-            rundir.write_provenance(run_dir, prov)
-        except WriteError as also:  # the disk is full: the first error is the one to say
-            log.warning("%s, so it still says the run is running (the same command resumes "
-                        "it)", also)
+        _record(run_dir, prov | {"status": "failed", "error": error, "ended": provenance.now(),
+                                 "steps_done": steps})
         raise
     prov |= {"status": "finished", "ended": provenance.now(), "steps_done": final["steps"]}
     rundir.write_provenance(run_dir, prov)
     return {"status": "finished", "started_as": started_as, "final": final}
+
+
+def _interrupted(run_dir: Path, prov: dict[str, Any], stop: Interrupted,
+                 evolution: Evolution | None) -> dict[str, Any]:
+    """provenance.json's record of a run a stop signal ended: where it continues from (its
+    checkpoint's generation and steps), and the one line saying how."""
+    kept = evolution.kept if evolution is not None else None
+    if kept is None:  # stopped before its checkpoint was read or its first generation was kept
+        kept = (None, prov.get("steps_done") or 0)
+    at = provenance.now()
+    stopped = {"at": at, "signal": stop.signal_name, "requeued": stop.requeued,
+               "generation": kept[0], "steps_done": kept[1], "host": socket.gethostname()}
+    how = ("the job was requeued: it continues from there when it starts again"
+           if stop.requeued else "the same command continues it")
+    where = (f"generation {kept[0]}, {kept[1]} steps (its checkpoint)" if kept[0] is not None
+             else f"{kept[1]} steps")
+    log.warning("%s: interrupted by %s at %s; %s", run_dir, stop.signal_name, where, how)
+    return {"status": "interrupted", "error": None, "ended": at, "steps_done": kept[1],
+            "interruptions": [*prov.get("interruptions", []), stopped]}
+
+
+def _record(run_dir: Path, prov: dict[str, Any]) -> None:
+    """The run's end in provenance.json, on the way out of a run that did not finish."""
+    try:
+        rundir.write_provenance(run_dir, prov)
+    except WriteError as also:  # the disk is full: the first error is the one to say
+        log.warning("%s, so it still says the run is running (the same command resumes "
+                    "it)", also)
 
 
 def _steps_done(run_dir: Path) -> int:

@@ -12,6 +12,8 @@ A run is **running** while a process holds its lock. On this host the kernel say
 for a lock taken on another host (a Slurm node), the run counts as running only while it keeps
 writing (a row, its log or its checkpoint within the last `--stale` minutes), so the lock file a
 lost node leaves behind is reported as **interrupted**, like any unfinished run nobody holds.
+A run a stop signal ended says which and where (SIGTERM at 12,345 steps); one whose job was
+requeued (a Slurm time limit) is **requeued** until its job starts again.
 """
 
 from __future__ import annotations
@@ -31,9 +33,10 @@ from typing import Any
 from coevolve import rundir
 from coevolve.config import NON_RESULT_KEYS
 
-RUNNING, INTERRUPTED, FINISHED, FAILED, DAMAGED, PENDING = (
-    "running", "interrupted", "finished", "failed", "damaged", "pending")
-STATES = (RUNNING, INTERRUPTED, FAILED, DAMAGED, PENDING, FINISHED)
+RUNNING, REQUEUED, INTERRUPTED, FINISHED, FAILED, DAMAGED, PENDING = (
+    "running", "requeued", "interrupted", "finished", "failed", "damaged", "pending")
+STATES = (RUNNING, REQUEUED, INTERRUPTED, FAILED, DAMAGED, PENDING, FINISHED)
+STOPPED = (FINISHED, REQUEUED, INTERRUPTED, FAILED)  # a run nobody runs now
 RECENT = 10  # generations over which the recent speed is measured
 IDENTITY_KEYS = ("robot.name", "condition.name", "seed", "budget.steps", "budget.name")
 
@@ -163,9 +166,26 @@ def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: floa
         s.state, s.error = FAILED, prov.get("error")
     else:
         s.state = INTERRUPTED
+        _interruption(s, prov)
     if s.state != RUNNING:
         s.rate = math.nan
     return s
+
+
+def _interruption(s: RunStatus, prov: dict[str, Any]) -> None:
+    """What stopped an interrupted run, when it says (a stop signal; a job the job system put
+    back in its queue is `requeued`: it continues by itself)."""
+    stops = prov.get("interruptions") or []
+    if prov.get("status") != "interrupted" or not stops:
+        return  # killed (kill -9, a lost node): nothing recorded
+    last = stops[-1]
+    if last.get("requeued"):
+        s.state = REQUEUED
+        n = sum(bool(x.get("requeued")) for x in stops)
+        s.notes.append(f"in the job queue to continue from {last.get('steps_done', 0):,} steps "
+                       f"(requeue {n})")
+    else:
+        s.notes.append(f"{last.get('signal')} at {last.get('steps_done', 0):,} steps")
 
 
 def mark_outliers(runs: list[RunStatus]) -> None:
@@ -221,13 +241,12 @@ def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict
 
 
 def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:
-    """A run that stopped (finished, interrupted, or failed: a Ctrl-C'd or requeued job is
-    recorded failed) below the budget its sweep's latest command gives it is still to do: that
-    command extends it (docs/running.md, "Runs that grow")."""
+    """A run that stopped (finished, requeued, interrupted or failed) below the budget its
+    sweep's latest command gives it is still to do: that command extends it (docs/running.md,
+    "Runs that grow")."""
     for r in runs:
         target = budgets.get(r.path.resolve())
-        if (r.state in (FINISHED, INTERRUPTED, FAILED) and target and r.budget
-                and target > r.budget):
+        if r.state in STOPPED and target and r.budget and target > r.budget:
             r.notes.append(f"the sweep extends it from {r.budget:,} to {target:,} steps")
             r.state = PENDING if r.state == FINISHED else r.state
             r.budget = target

@@ -361,7 +361,7 @@ def test_disk_full_is_one_error_and_the_same_command_resumes_identically(
     run_dir = small_disk / "run"
     _third.calls = 0  # type: ignore[attr-defined]
     with monkeypatch.context() as patch:
-        seen = {"checkpoint": lambda: fills_before(patch, Evolution, "_save", small_disk,
+        seen = {"checkpoint": lambda: fills_before(patch, Evolution, "_write", small_disk,
                                                    _third),
                 "csv row": lambda: fills_before(patch, RunRecorder, "generation", small_disk,
                                                 crosses_a_block),

@@ -137,6 +137,10 @@ class Evolution:
         if source is not None:
             body.check(source)
         self.timings = Timings()
+        # (generation, steps) of the checkpoint on disk, and the state at the end of the last
+        # completed generation
+        self.kept: tuple[int, int] | None = None
+        self._completed: dict[str, np.ndarray] | None = None
 
     # ------------------------------------------------------------------------------- state
     def _fresh(self) -> None:
@@ -158,7 +162,8 @@ class Evolution:
         self.wall_offset = 0.0
         self.finished = False
 
-    def _save(self) -> None:
+    def _state(self) -> dict[str, np.ndarray]:
+        """What a checkpoint taken now holds (copies: later generations do not change it)."""
         state: dict[str, np.ndarray] = {f"es_{k}": v for k, v in self.es.state_dict().items()}
         state |= {f"norm_{k}": np.asarray(v) for k, v in self.normaliser.state_dict().items()}
         state |= {f"snap_{k}": v for k, v in self.snapshot.arrays().items()}
@@ -168,8 +173,32 @@ class Evolution:
                   "centroid_snapshot": self.centroid_snapshot,
                   "wall_time": np.array(self.wall_offset + time.monotonic() - self._t0),
                   "finished": np.array(self.finished)}
+        return {k: np.array(v, copy=True) for k, v in state.items()}
+
+    def _save(self) -> None:
+        self._completed = self._state()
+        self._write(self._completed)
+
+    def _write(self, state: dict[str, np.ndarray]) -> None:
         write_checkpoint(self.state_dir, state)
+        self.kept = (int(state["es_generation"]), int(state["steps"]))
         self._last_save = time.monotonic()
+
+    def _keep_completed(self) -> None:
+        """On the way out of a run stopped part-way (a signal, an error): checkpoint its last
+        completed generation, if that is newer than the checkpoint on disk. It is the state a
+        checkpoint at that generation's end would have held (taken there, as the periodic
+        ones are), so a resume from it gives the same rows; the generation in progress is
+        computed again."""
+        state = self._completed
+        if state is None or self.kept == (int(state["es_generation"]), int(state["steps"])):
+            return
+        try:
+            self._write(state)
+        except Exception as err:  # noqa: BLE001 - a full disk: the error that stopped it counts
+            log.warning("the last completed generation could not be checkpointed (%s); the "
+                        "run resumes from its checkpoint before", err)
+            return
 
     def _load(self, a: dict[str, np.ndarray]) -> bool:
         """Take the state of a checkpoint's arrays (KeyError or ValueError if it lacks one)."""
@@ -187,6 +216,7 @@ class Evolution:
         self.centroid_snapshot = a["centroid_snapshot"]
         self.wall_offset = float(a["wall_time"])
         self.finished = bool(a["finished"])
+        self.kept = (self.es.generation, self.steps)
         return True
 
     # --------------------------------------------------------------------------------- run
@@ -210,14 +240,19 @@ class Evolution:
         if self.best is not None:
             self.recorder.best(self.best)
         self._last_save = time.monotonic()
-        with EvaluationPool(evaluator_spec(self.s), self.s.workers) as pool:
-            ahead = None
-            while self.steps < self.s.budget_steps:
-                ahead = self._generation(pool, ahead)
-                if time.monotonic() - self._last_save >= self.s.checkpoint_seconds:
-                    self._save()
-            self._save()
-            result = self._final(pool)
+        try:
+            with EvaluationPool(evaluator_spec(self.s), self.s.workers) as pool:
+                ahead = None
+                while self.steps < self.s.budget_steps:
+                    ahead = self._generation(pool, ahead)
+                    self._completed = self._state()
+                    if time.monotonic() - self._last_save >= self.s.checkpoint_seconds:
+                        self._write(self._completed)
+                self._save()
+                result = self._final(pool)
+        except BaseException:
+            self._keep_completed()
+            raise
         self.finished = True
         self._save()
         return result

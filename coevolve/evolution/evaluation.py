@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -79,9 +80,17 @@ class Evaluator:
 
 _worker: Evaluator | None = None
 
+# Signals meant for the run, not its workers: Ctrl-C reaches the terminal's whole process group,
+# and Slurm sends its time-limit warning (--signal) to every process of a job. The run stops its
+# workers itself; a worker that died of one of these would take its episode with it. SIGTERM
+# still ends a worker, quietly (it is how the pool stops them).
+WORKER_IGNORES = (signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
+
 
 def _init_worker(spec: EvaluatorSpec) -> None:
     global _worker
+    for s in WORKER_IGNORES:
+        signal.signal(s, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _worker = Evaluator(spec)
 
