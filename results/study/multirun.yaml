@@ -137,15 +137,14 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - robot=walker
-    - condition=pre_evolved
-    - condition.source_sweep=/work/main/results/study
-    - seed=range(10)
+    - condition=fixed,coevolving
+    - seed=range(20)
     - budget=study
     - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=5000000,budget=study,condition.source_sweep=/work/main/results/study,condition=pre_evolved,robot=walker,seed=range(10)
+    override_dirname: budget.steps=5000000,budget=study,condition=fixed,coevolving,robot=walker,seed=range(20)
     id: ???
     num: ???
     config_name: config
@@ -174,7 +173,7 @@ hydra:
     choices:
       logger: none
       budget: study
-      condition: pre_evolved
+      condition: fixed
       robot: walker
       hydra/env: default
       hydra/callbacks: null
@@ -207,9 +206,9 @@ robot:
   floor_penalty: 0.0
   energy_coef: 0.0
 condition:
-  name: pre_evolved
+  name: fixed
   source: null
-  source_sweep: /work/main/results/study
+  source_sweep: null
 budget:
   name: study
   steps: 5000000
