@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from coevolve import numerics
 from coevolve.config import register, typed
+from coevolve.stopping import Interrupted, stop_signals
 
 log = logging.getLogger("coevolve")
 register()
@@ -34,7 +35,10 @@ def main(cfg: DictConfig) -> dict | None:
     record = HydraRecord(OmegaConf.to_yaml(cfg), OmegaConf.to_yaml(hc.overrides.task),
                          OmegaConf.to_yaml(HydraConfig.instance().cfg))
     try:
-        return run(typed(cfg), hc.runtime.output_dir, list(hc.overrides.task), record)
+        with stop_signals():  # in the job's own process too (joblib, submitit)
+            return run(typed(cfg), hc.runtime.output_dir, list(hc.overrides.task), record)
+    except Interrupted as stop:  # recorded in the run directory, said in one line: no traceback
+        raise SystemExit(stop.exit_code) from None
     except Exception as err:
         if hc.mode != RunMode.MULTIRUN:
             raise
@@ -81,7 +85,11 @@ def cli() -> None:
     """The `coevolve` command, the same as `python -m coevolve`."""
     numerics.ensure_pinned()  # re-executes under CPU-independent numerics, before any result
     sys.argv = saved_config_args(sys.argv)
-    main()
+    try:
+        with stop_signals():  # a basic launcher's sweep, and Hydra's own work around the run
+            main()
+    except Interrupted as stop:
+        sys.exit(stop.exit_code)
 
 
 if __name__ == "__main__":
