@@ -25,13 +25,8 @@ from matplotlib.ticker import EngFormatter, MaxNLocator  # noqa: E402
 from .context import Context, FigureGenerator, FigureResult  # noqa: E402
 
 _PALETTE = sns.color_palette("colorblind")
-#: One colour per condition, in every figure.
-CONDITION_COLORS: dict[str, tuple[float, float, float]] = {
-    "fixed": _PALETTE[0],
-    "coevolving": _PALETTE[3],
-    "pre_evolved": _PALETTE[2],
-}
-CONDITION_LABELS = {"fixed": "fixed", "coevolving": "co-evolving", "pre_evolved": "pre-evolved"}
+#: One colour per condition, in every figure: its registered colour, else a spare one.
+CONDITION_COLORS: dict[str, tuple[float, float, float]] = {}
 PANEL_WIDTH = 3.4  # inches: one paper column per panel
 PANEL_HEIGHT = 2.5
 DPI = 200
@@ -47,16 +42,32 @@ def register_figure(fn: FigureGenerator) -> FigureGenerator:
     return fn
 
 
+def _registered_condition(condition: str):
+    from coevolve.evolution import conditions
+
+    return conditions.condition(condition) if condition in conditions.CONDITIONS else None
+
+
 def condition_color(condition: str) -> tuple[float, float, float]:
-    """The condition's colour; conditions the paper doesn't have take the palette's spare ones."""
+    """The condition's registered colour; one without takes the palette's spare ones."""
     if condition not in CONDITION_COLORS:
-        spare = [c for c in _PALETTE if c not in CONDITION_COLORS.values()]
-        CONDITION_COLORS[condition] = spare[(len(CONDITION_COLORS) - 3) % len(spare)]
+        from coevolve.evolution import conditions
+
+        taken = [matplotlib.colors.to_rgb(c.colour) for c in conditions.CONDITIONS if c.colour]
+        found = _registered_condition(condition)
+        if found is not None and found.colour:
+            CONDITION_COLORS[condition] = matplotlib.colors.to_rgb(found.colour)
+        else:
+            spare = [c for c in _PALETTE if c not in taken]
+            used = [c for c in CONDITION_COLORS.values() if c in spare]
+            CONDITION_COLORS[condition] = spare[len(used) % len(spare)]
     return CONDITION_COLORS[condition]
 
 
 def label(condition: str) -> str:
-    return CONDITION_LABELS.get(condition, condition)
+    """The condition's registered label (a condition no package registers: its name)."""
+    found = _registered_condition(condition)
+    return found.label if found is not None else condition
 
 
 @dataclass(frozen=True)

@@ -122,7 +122,7 @@ class _Clock:
 def _tasks(settings: EvolutionSettings, evaluator: Evaluator, n: int) -> list[EpisodeTask]:
     """Episode tasks like a generation's: brains near the initial one, the condition's bodies."""
     net, body = evaluator.network, evaluator.sim.body
-    genome = Genome.make(settings.condition, net.n_params, body.n_genes, None)
+    genome = Genome.make(settings.condition_rules, net.n_params, body.n_genes, None)
     rng = np.random.default_rng(3)
     x0 = genome.initial(net.init_params(rng))
     mean, std = np.zeros(net.n_in), np.ones(net.n_in)

@@ -30,7 +30,6 @@ if TYPE_CHECKING:
     from coevolve.evolution.engine import EvolutionSettings
 
 CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # the app's config groups (package data)
-CONDITIONS = ("fixed", "coevolving", "pre_evolved")
 
 
 class Squash(Enum):
@@ -79,10 +78,11 @@ class RobotConfig:
 
 @dataclass
 class ConditionConfig:
-    name: str = MISSING  # one of CONDITIONS
+    name: str = MISSING  # a registered condition
     source: str | None = None  # pre_evolved: a finished co-evolving run directory
     # pre_evolved in a sweep: takes <source_sweep>/<robot>/coevolving/seed_<seed>
     source_sweep: str | None = None
+    options: dict[str, Any] | None = None  # a plugin condition's own settings
 
 
 @dataclass
@@ -224,9 +224,11 @@ def typed(cfg: DictConfig) -> DictConfig:
 
 def validate(cfg: DictConfig) -> None:
     """Range checks a schema cannot express; one message naming the key and what is allowed."""
-    from coevolve import robots  # the registry: loads the plugins, so only when validating
+    from coevolve import robots  # the registries: load the plugins, so only when validating
+    from coevolve.evolution import conditions
 
-    for key, allowed_names in (("robot.name", robots.names()), ("condition.name", CONDITIONS)):
+    for key, allowed_names in (("robot.name", robots.names()),
+                               ("condition.name", conditions.names())):
         if OmegaConf.select(cfg, key) not in allowed_names:
             raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
                               f"one of {', '.join(allowed_names)}")
@@ -266,14 +268,21 @@ def validate(cfg: DictConfig) -> None:
         robot.make_body(**options)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"robot: the body options {options} are not allowed: {err}") from None
-    if cfg.condition.name == "pre_evolved":
+    cond = conditions.condition(cfg.condition.name)
+    if cond.needs_source:
         if (cfg.condition.source is None) == (cfg.condition.source_sweep is None):
-            raise ConfigError("condition=pre_evolved needs exactly one of condition.source=<a "
-                              "co-evolving run dir> or condition.source_sweep=<a co-evolving "
-                              "sweep dir>")
+            source = conditions.condition(str(cond.source)).label
+            raise ConfigError(f"condition={cond.name} needs exactly one of condition.source=<a "
+                              f"{source} run dir> or condition.source_sweep=<a {source} sweep "
+                              "dir>")
     elif cfg.condition.source is not None or cfg.condition.source_sweep is not None:
-        raise ConfigError(f"condition.source is only for condition=pre_evolved, not "
+        takes = [c.name for c in conditions.CONDITIONS if c.needs_source]
+        raise ConfigError(f"condition.source is only for condition={'|'.join(takes)}, not "
                           f"{cfg.condition.name}")
+    try:
+        cond.configured(plain(cfg)["condition"].get("options"))
+    except ValueError as err:
+        raise ConfigError(f"condition.options: {err}") from None
     if cfg.logger.name == Tracker.mlflow and importlib.util.find_spec("mlflow") is None:
         raise ConfigError("logger=mlflow needs the mlflow package: pip install -e '.[mlflow]' "
                           "(or logger=none)")
@@ -356,4 +365,5 @@ def settings_from(cfg: dict[str, Any],
         squash=source["squash"] if source else cfg["body"]["squash"],
         world=WorldSettings(**cfg["world"]),
         source_body=tuple(source["genes"]) if source else None,
+        condition_options=tuple((cfg["condition"].get("options") or {}).items()),
         task=task, body_options=robots.body_options(robot), seeding=cfg["seeding"])

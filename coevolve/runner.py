@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from coevolve import numerics, provenance, rundir, tracking
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, validate
+from coevolve.evolution import conditions
 from coevolve.evolution.engine import Evolution
 from coevolve.records import RunRecorder
 from coevolve.robots import PAPER_BODY_KEYS
@@ -43,14 +44,16 @@ def source_dir(cfg: dict[str, Any]) -> tuple[Path, str] | None:
     if cond["source"] is not None:
         return Path(cond["source"]), f"condition.source={cond['source']}"
     if cond["source_sweep"] is not None:
-        path = (Path(cond["source_sweep"]) / cfg["robot"]["name"] / "coevolving"
+        source_condition = conditions.condition(cond["name"]).source
+        path = (Path(cond["source_sweep"]) / cfg["robot"]["name"] / str(source_condition)
                 / f"seed_{cfg['seed']}")
         return path, f"condition.source_sweep={cond['source_sweep']} ({path})"
     return None
 
 
 def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> dict[str, Any]:
-    """The body of a finished co-evolving run of the same robot, squashed as it was there."""
+    """The body of a finished run of the same robot and of the condition this run's takes its
+    body from (pre_evolved: co-evolving), squashed as it was there."""
     robot = cfg["robot"]["name"]
     where = where or f"condition.source={path}"
     if not path.is_dir():
@@ -60,9 +63,11 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
         raise RunError(f"{where}: not a coevolve run (no provenance.json)")
     if prov.get("robot") != robot:
         raise RunError(f"{where} is a {prov.get('robot')} run; this run's robot is {robot}")
-    if prov.get("condition") != "coevolving":
-        raise RunError(f"{where} is a {prov.get('condition')} run; pre_evolved needs a "
-                       "co-evolving run")
+    cond = conditions.condition(cfg["condition"]["name"])
+    if prov.get("condition") != cond.source:
+        wanted = conditions.condition(str(cond.source)).label
+        raise RunError(f"{where} is a {prov.get('condition')} run; {cond.name} needs a "
+                       f"{wanted} run")
     if prov.get("status") != "finished" or rundir.read_final(path) is None:
         raise RunError(f"{where} is not finished (status: {prov.get('status')}); finish it "
                        "first (re-run its command to resume it)")

@@ -17,7 +17,6 @@ from omegaconf import OmegaConf
 
 from coevolve.__main__ import REPEAT_HYDRA, saved_config_args
 from coevolve.config import (
-    CONDITIONS,
     CONFIG_DIR,
     ConfigError,
     available_cores,
@@ -29,6 +28,7 @@ from coevolve.config import (
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
+CONDITIONS = ("fixed", "coevolving", "pre_evolved")
 
 
 def composed(*overrides: str, hydra: bool = False):

@@ -243,3 +243,29 @@ def test_progress_on_a_sphere() -> None:
         cand = es.ask()
         es.tell(-((cand - target) ** 2).sum(axis=1))
     assert np.linalg.norm(es.centroid - target) < 0.1 * np.linalg.norm(x0 - target)
+
+
+def test_a_mask_freezes_its_coordinates_and_leaves_the_rest_as_without_it():
+    """Masked-out coordinates are not perturbed and keep their value and Adam moments; the
+    others move exactly as they would with every coordinate evolving."""
+    from coevolve.evolution.es import OpenAIES
+
+    x0 = np.linspace(-1.0, 1.0, 8)
+    mask = np.array([True] * 5 + [False] * 3)
+    free, masked = OpenAIES(x0, seed=3), OpenAIES(x0, seed=3)
+    masked.set_mask(mask)
+    for _ in range(3):
+        cand_free, cand_masked = free.ask(), masked.ask()
+        assert np.array_equal(cand_masked[:, ~mask], np.broadcast_to(
+            masked.centroid[~mask], (masked.population, 3)))
+        assert np.array_equal(cand_masked[:, mask], cand_free[:, mask])
+        fitness = -np.sum(cand_free[:, :5] ** 2, axis=1)
+        free.tell(fitness)
+        masked.tell(fitness)
+    assert np.array_equal(masked.centroid[~mask], x0[~mask])
+    assert np.array_equal(masked.centroid[mask], free.centroid[mask])
+    assert not np.array_equal(masked.centroid[mask], x0[mask])
+    state = masked.state_dict()
+    assert not state["m"][~mask].any() and not state["v"][~mask].any()
+    with pytest.raises(ValueError, match=r"mask has shape \(3,\), expected \(8,\)"):
+        masked.set_mask(np.ones(3, bool))

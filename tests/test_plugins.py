@@ -13,7 +13,7 @@ from importlib.metadata import EntryPoint
 from pathlib import Path
 
 import pytest
-from helpers import ROOT, SMALL, assert_same_results, output
+from helpers import ROOT, SMALL, assert_same_results, generations, output
 
 from coevolve import registry, robots
 from coevolve.registry import PluginError, Registry
@@ -41,6 +41,25 @@ class Stilt(Walker):
 
 STILT = Robot("stilt", Stilt, dataclasses.replace(WALKER.task, robot="stilt"), label="Stilt walker")
 NOT_A_ROBOT = "stilt"
+
+
+from dataclasses import dataclass
+import numpy as np
+from coevolve.evolution.conditions import Condition
+
+
+@dataclass(frozen=True)
+class BodyFirst(Condition):
+    """The body evolves with the brain for the first body_steps steps, then stays."""
+    body_steps: int = 1_000_000
+
+    def mask(self, steps, n_brain, n_body):
+        if steps < self.body_steps:
+            return None
+        return np.r_[np.ones(n_brain, bool), np.zeros(n_body, bool)]
+
+
+BODY_FIRST = BodyFirst("body_first", salt=101, label="body first", evolves_body=True)
 '''
 CONFIG = '''
 name: stilt
@@ -62,12 +81,18 @@ def make_plugin(where: Path, robots_group: str = "stilt = stilt_plugin:STILT") -
     (package / "__init__.py").write_text(PLUGIN)
     (package / "conf" / "__init__.py").write_text("")
     (package / "conf" / "robot" / "stilt.yaml").write_text(CONFIG)
+    (package / "conf" / "condition").mkdir()
+    (package / "conf" / "condition" / "body_first.yaml").write_text(
+        "name: body_first\noptions: {body_steps: 1000000}\n")
     meta = where / "stilt_plugin-1.0.dist-info"
     meta.mkdir()
     (meta / "METADATA").write_text("Metadata-Version: 2.1\nName: stilt-plugin\nVersion: 1.0\n")
     (meta / "entry_points.txt").write_text(textwrap.dedent(f"""\
         [coevolve.robots]
         {robots_group}
+
+        [coevolve.conditions]
+        body_first = stilt_plugin:BODY_FIRST
 
         [coevolve.conf]
         stilt = stilt_plugin.conf
@@ -156,6 +181,7 @@ def test_help_and_cfg_show_a_plugin_robot(plugin):
     shown = coevolve(plugin, "--help")
     assert shown.returncode == 0, output(shown)
     assert "robot: chain13, chain7, cheetah, stilt, walker" in shown.stdout
+    assert "condition: body_first, coevolving, fixed, pre_evolved" in shown.stdout
     job = coevolve(plugin, "robot=stilt", "robot.options.stilt=0.4", "--cfg", "job")
     assert job.returncode == 0, output(job)
     assert "name: stilt" in job.stdout and "stilt: 0.4" in job.stdout
@@ -192,3 +218,34 @@ def test_a_broken_plugin_is_named_in_one_line(tmp_path):
     assert ("stilt-plugin (entry point coevolve.robots: stilt = stilt_plugin:NOT_A_ROBOT) is a "
             "str, not a coevolve robot") in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
+
+
+@pytest.mark.slow
+def test_a_plugin_condition_freezes_the_body_when_its_mask_says(plugin, tmp_path):
+    """body_first: body and brain evolve for 1200 steps, then the brain alone; the same rows on
+    1 and 2 workers (its generations are evaluated one at a time)."""
+    runs = {}
+    for workers in (1, 2):
+        runs[workers] = tmp_path / f"w{workers}"
+        done = coevolve(plugin, "robot=walker", "condition=body_first",
+                        "condition.options.body_steps=1200", *SMALL, "budget.steps=2000",
+                        f"evaluation.workers={workers}", f"hydra.run.dir={runs[workers]}")
+        assert done.returncode == 0, output(done)[-3000:]
+    assert_same_results(runs[1], runs[2])
+    rows = [{k: float(v) for k, v in r.items() if k != "post_eval_source"}
+            for r in generations(runs[1])]
+    pairs = list(zip(rows, rows[1:], strict=False))  # b's generation starts at a's steps
+    moving = [(a, b) for a, b in pairs if a["steps"] < 1200]
+    frozen = [(a, b) for a, b in pairs if a["steps"] >= 1200]
+    assert moving and frozen
+    assert all(a["body_gene_abs_mean"] != b["body_gene_abs_mean"] for a, b in moving)
+    assert all(a["body_gene_abs_mean"] == b["body_gene_abs_mean"] for a, b in frozen)
+    assert all(a["weight_size"] != b["weight_size"] for a, b in frozen)  # the brain moves on
+
+
+def test_a_condition_option_it_does_not_have_is_named():
+    from coevolve.evolution.conditions import FIXED
+
+    with pytest.raises(ValueError, match="condition fixed has no option body_steps; its "
+                       "options: none"):
+        FIXED.configured({"body_steps": 3})

@@ -1,9 +1,9 @@
 """One evolutionary run: OpenAI-ES over the genome, generation by generation, to a step budget.
 
-Per generation (es-network.md §1.2): normaliser statistics, 2B mirrored candidates and the
-centroid (one episode each), the ES update, a post-evaluation of the generation's best (best
-candidate, or the centroid if it scored higher) over fixed episodes, and the best individual so
-far by post-evaluation.
+Per generation (es-network.md §1.2): normaliser statistics, the genes the condition evolves now,
+2B mirrored candidates and the centroid (one episode each), the ES update, a post-evaluation of
+the generation's best (best candidate, or the centroid if it scored higher) over fixed episodes,
+and the best individual so far by post-evaluation.
 Every episode counts toward the budget; the run stops at the end of the generation that crosses it
 and re-tests its best individual on fresh episodes.
 
@@ -17,12 +17,13 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from coevolve import robots
 from coevolve.brain import Network, Normaliser
+from coevolve.evolution.conditions import Condition, condition
 from coevolve.evolution.es import ESSettings, OpenAIES
 from coevolve.evolution.evaluation import (
     EpisodeOutcome,
@@ -59,6 +60,7 @@ class EvolutionSettings:
     task: Task | None = None  # None: the robot's default task
     body_options: tuple[tuple[str, float], ...] = ()  # the body's variation ranges
     seeding: Seeding = "independent"  # salt the seed with the condition, or share it ("paired")
+    condition_options: tuple[tuple[str, Any], ...] = ()  # the condition's own settings
 
     def __post_init__(self) -> None:
         if self.budget_steps <= 0:
@@ -68,6 +70,12 @@ class EvolutionSettings:
         if self.robot not in robots.ROBOTS:
             raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(robots.names())}")
         run_stream(self.seed, self.condition, self.seeding)  # refuses an unknown seeding
+        condition(self.condition).configured(dict(self.condition_options))  # and its options
+
+    @property
+    def condition_rules(self) -> Condition:
+        """The run's condition, with its own settings."""
+        return condition(self.condition).configured(dict(self.condition_options))
 
     @property
     def stream(self) -> tuple[int, ...]:
@@ -134,7 +142,8 @@ class Evolution:
         task = settings.task or robot.task
         self.network = Network(task.n_obs, task.n_actions, settings.hidden)
         source = None if settings.source_body is None else np.array(settings.source_body)
-        self.genome = Genome.make(settings.condition, self.network.n_params, body.n_genes, source)
+        self.genome = Genome.make(settings.condition_rules, self.network.n_params, body.n_genes,
+                                  source)
         if source is not None:
             body.check(source)
         self.timings = Timings()
@@ -296,6 +305,8 @@ class Evolution:
         """
         t_start = time.monotonic()
         g = self.es.generation
+        if ahead is None:  # the genes this generation evolves (ahead: known to be all of them)
+            self.es.set_mask(self.genome.mask(self.steps))
         t_es = time.perf_counter()
         mean, std = self.normaliser.stats()
         candidates = self.es.ask()
@@ -319,7 +330,8 @@ class Evolution:
         reach = (self.steps + sum(o.steps for o in outcomes)
                  + len(post_tasks) * self.s.world.max_steps)
         ahead = None
-        if reach < self.s.budget_steps and not any(t.collect for t in post_tasks):
+        if (reach < self.s.budget_steps and not any(t.collect for t in post_tasks)
+                and not self.genome.condition.masks_vary):
             next_tasks = self._candidate_tasks(g + 1, *self.normaliser.stats())
             results = pool.map(post_tasks + next_tasks)
             post, ahead = results[: len(post_tasks)], results[len(post_tasks):]

@@ -158,6 +158,7 @@ class OpenAIES:
         self._generation = 0
         self._noise: np.ndarray | None = None  # ε of self._generation, drawn on demand
         self._noise_generation = -1
+        self._mask: np.ndarray | None = None  # the coordinates that evolve (None: all)
 
     @property
     def n_params(self) -> int:
@@ -187,10 +188,21 @@ class OpenAIES:
         assert self._noise is not None
         return self._noise
 
+    def set_mask(self, mask: np.ndarray | None) -> None:
+        """Evolve only the coordinates where `mask` is true, from this generation on (None: all
+        of them): the others are not perturbed and keep their value and Adam moments."""
+        if mask is not None:
+            mask = np.asarray(mask, dtype=bool)
+            if mask.shape != (self.n_params,):
+                raise ValueError(f"mask has shape {mask.shape}, expected ({self.n_params},)")
+        self._mask = mask
+
     def ask(self) -> np.ndarray:
         """The (2·pairs, P) candidates θ+σε_0, θ−σε_0, θ+σε_1, …; same rows on every call."""
         eps = self._epsilon()
         step = self.settings.sigma * eps
+        if self._mask is not None:
+            step = step * self._mask
         candidates = np.empty((self.population, self.n_params))
         np.add(self._theta, step, out=candidates[0::2])
         np.subtract(self._theta, step, out=candidates[1::2])
@@ -217,9 +229,13 @@ class OpenAIES:
             loss_grad = s.weight_decay * theta - grad
         t = self._generation + 1
         a = s.stepsize * math.sqrt(1.0 - s.beta2**t) / (1.0 - s.beta1**t)
-        self._m = s.beta1 * self._m + (1.0 - s.beta1) * loss_grad
-        self._v = s.beta2 * self._v + (1.0 - s.beta2) * (loss_grad * loss_grad)
-        self._theta = theta - a * self._m / (np.sqrt(self._v) + s.epsilon)
+        m = s.beta1 * self._m + (1.0 - s.beta1) * loss_grad
+        v = s.beta2 * self._v + (1.0 - s.beta2) * (loss_grad * loss_grad)
+        new = theta - a * m / (np.sqrt(v) + s.epsilon)
+        if self._mask is not None:  # frozen coordinates keep their value and moments
+            m, v, new = (np.where(self._mask, x, old) for x, old in
+                         ((m, self._m), (v, self._v), (new, theta)))
+        self._m, self._v, self._theta = m, v, new
         self._generation = t
         self._noise = None
         self._noise_generation = -1

@@ -17,10 +17,10 @@ from typing import Literal
 
 import numpy as np
 
+from coevolve.evolution import conditions
+
 Seeding = Literal["independent", "paired"]
 SEEDINGS: tuple[str, ...] = ("independent", "paired")
-# fixed forever: changing one changes every result of that condition
-CONDITION_SALT = {"fixed": 1, "coevolving": 2, "pre_evolved": 3}
 
 
 class Purpose(IntEnum):
@@ -42,9 +42,7 @@ def run_stream(seed: int, condition: str, seeding: Seeding = "independent") -> t
         raise ValueError(f"seeding {seeding!r} is not allowed; allowed: {', '.join(SEEDINGS)}")
     if seeding == "paired":
         return (int(seed),)
-    if condition not in CONDITION_SALT:
-        raise ValueError(f"unknown condition {condition!r}; allowed: {', '.join(CONDITION_SALT)}")
-    return (int(seed), CONDITION_SALT[condition])
+    return (int(seed), conditions.condition(condition).salt)  # each condition's own, forever
 
 
 Stream = int | Sequence[int]
