@@ -86,7 +86,8 @@ class Registry(Generic[T]):
             self._origins[ep.name] = where
         if not things:
             raise PluginError(f"no {self.kind} is registered (entry-point group {self.group}): "
-                              f"the installed {DIST} metadata is older than its code; install it "
+                              f"the installed {DIST} metadata is older than its code (or a stale "
+                              f"{DIST}.egg-info in the current directory shadows it); install it "
                               "again (make install, or pip install -e .)")
         self._things = things
         return things

@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ("pyproject.toml", "README.md", "LICENSE", "coevolve", "analysis")
+SOURCES = ("pyproject.toml", "README.md", "LICENSE", "coevolve", "analysis", "hydra_plugins")
 
 pytestmark = pytest.mark.slow  # builds a wheel and a virtualenv (well under a minute)
 
