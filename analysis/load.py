@@ -9,7 +9,7 @@ file, or whose config, provenance and directory name disagree on what it is, is 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,7 @@ import pandas as pd
 
 from coevolve import rundir
 
-FINISHED, FAILED, UNFINISHED = "finished", "failed", "unfinished"
+FINISHED, FAILED, UNFINISHED = rundir.FINISHED, rundir.FAILED, rundir.UNFINISHED
 
 #: Per-run columns of the inventory (config columns follow them).
 RUN_COLUMNS = [
@@ -54,29 +54,9 @@ def find_run_dirs(dirs: Iterable[str | Path]) -> list[Path]:
     return rundir.find_runs(dirs)
 
 
-def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested config → {"es.sigma": 0.02, ...}; lists become JSON text so columns stay hashable."""
-    out: dict[str, Any] = {}
-    for key, value in mapping.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            out.update(flatten(value, name + "."))
-        elif isinstance(value, list | tuple):
-            out[name] = json.dumps(value, default=str)
-        else:
-            out[name] = value
-    return out
-
-
-def _reading(path: Path, problems: list[str]) -> Callable[[Callable[[Path], Any]], Any]:
-    """A reader of the run at `path` that notes a damaged file as a problem and gives None."""
-    def read(reader: Callable[[Path], Any]) -> Any:
-        try:
-            return reader(path)
-        except rundir.RunDirError as err:
-            problems.append(str(err))
-            return None
-    return read
+def _hashable(value: Any) -> Any:
+    """A config value as a column keeps it: lists as JSON text, so columns stay hashable."""
+    return json.dumps(value, default=str) if isinstance(value, list | tuple) else value
 
 
 def at_milestone(milestone: float, prov: dict[str, Any], done: dict[str, Any] | None,
@@ -103,41 +83,16 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
     `problems` gets a line for each damaged file and for each disagreement between the config,
     provenance and the directory name; the row's `problem` says why the run cannot be used.
     `milestone`: the run as it stood when it finished that budget (`at_milestone`)."""
-    own: list[str] = []
-    read = _reading(path, own)
-    prov = read(rundir.read_provenance) or {}
-    raw_cfg = read(rundir.read_config) or {}
+    run = rundir.run_summary(path)
+    own = list(run.problems)
+    read = rundir.reading(path, own)
+    var = read(rundir.read_variation)
+    own += [f"{path}: {d}; left out (which is it?)" for d in run.disagreements]
+    prov, final, gens, budget = run.provenance, run.final, run.generations, run.budget
     # the columns are the config as the run resolved it (provenance's copy): a saved config may
     # hold interpolations only the run could resolve, e.g. workers = ${coevolve_cores:}
-    cfg = flatten(prov.get("config") or raw_cfg)
-    final = read(rundir.read_final)
-    gens = read(rundir.read_generations)
-    var = read(rundir.read_variation)
-    disagreements = rundir.identity_disagreements(path, raw_cfg, prov)
-    own += [f"{path}: {d}; left out (which is it?)" for d in disagreements]
-    if gens is not None and "best_post_eval" not in gens.columns:
-        own.append(f"{path / rundir.GENERATIONS}: has no column best_post_eval")
-
-    robot = cfg.get("robot.name", prov.get("robot"))
-    condition = cfg.get("condition.name", prov.get("condition"))
-    seed = cfg.get("seed", prov.get("seed", rundir.seed_from_path(path)))
-    budget = cfg.get("budget.steps", prov.get("budget_steps"))
-
-    state = prov.get("status")
-    error = None
-    if state == FAILED:
-        status, error = FAILED, str(prov.get("error") or "unknown error (no message recorded)")
-        reason = f"failed: {error}"
-    elif state == FINISHED and final is not None:
-        status, reason = FINISHED, None
-    else:
-        status = UNFINISHED
-        if not prov:
-            reason = "no provenance.json"
-        elif state == FINISHED:
-            reason = "provenance says finished but final.json is missing"
-        else:
-            reason = f"status {state!r}, {prov.get('steps_done', '?')} of {budget} steps"
+    cfg = rundir.flatten(run.config, leaf=_hashable)
+    status, reason, error = run.state, run.reason, run.error
     best_dir: Path | None = path
     if milestone is not None and prov:
         done = read(lambda p: rundir.final_at(p, milestone))
@@ -155,19 +110,18 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
     if gens is None and status == FINISHED and not own:
         problems.append(f"{path}: finished but has no generations.csv rows")
 
-    git = prov.get("git") or {}
     row: dict[str, Any] = {
         "run_id": run_id,
-        "robot": None if robot is None else str(robot),
-        "condition": None if condition is None else str(condition),
-        "seed": None if seed is None else int(seed),
+        "robot": run.robot,
+        "condition": run.condition,
+        "seed": run.seed,
         "status": status,
         "error": error,
         "reason": reason,
         "problem": "; ".join(own) or None,
         "path": str(path),
-        "commit": git.get("commit"),
-        "dirty": git.get("dirty"),
+        "commit": run.commit,
+        "dirty": run.dirty,
         "budget_steps": None if budget is None else float(budget),
         "steps_done": steps_done,
         "n_generations": 0 if gens is None else len(gens),
@@ -297,10 +251,9 @@ def group_warnings(runs: pd.DataFrame) -> list[str]:
         for s in sorted(set(dup)):
             paths = ", ".join(g.loc[g["seed"] == s, "path"])
             out.append(f"{name}: seed {s} appears in {int((dup == s).sum())} runs ({paths})")
-        commits = g["commit"].fillna("unknown").astype(str)
-        if commits.nunique() > 1:
-            counts = ", ".join(f"{c[:10]} ×{n}" for c, n in commits.value_counts().items())
-            out.append(f"{name}: runs come from {commits.nunique()} code versions ({counts})")
+        mixed = rundir.versions_warning(g["commit"])  # the commit each run started under
+        if mixed:
+            out.append(f"{name}: {mixed}")
         n_dirty = int(g["dirty"].eq(True).sum())
         if n_dirty:
             out.append(f"{name}: {n_dirty} of {len(g)} runs were made from a dirty work tree")

@@ -66,63 +66,39 @@ def find_runs(paths: list[Path]) -> list[Path]:
     return sorted({p.resolve() for p in rundir.find_runs(paths)})
 
 
-def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out |= _flatten(v, key + ".")
-        else:
-            out[key] = v
-    return out
-
-
-def _read(run_dir: Path, problems: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(provenance.json, last generations.csv row) of a run; a damaged file is a problem, said."""
-    prov: dict[str, Any] = {}
-    last: dict[str, Any] = {}
-    try:
-        prov = rundir.read_provenance(run_dir) or {}
-        gens = rundir.read_generations(run_dir)
-        if gens is not None and len(gens):
-            last = gens.iloc[-1].to_dict()
-        disagree = rundir.identity_disagreements(run_dir, rundir.read_config(run_dir), prov)
-        problems += [f"{run_dir}: {d} (which is it?)" for d in disagree]
-    except rundir.RunDirError as err:
-        problems.append(str(err))
-    return prov, last
-
-
 def review(paths: list[Path]) -> tuple[list[dict[str, Any]], dict[str, list[Any]], list[str]]:
-    """(one row per run, config keys that differ between runs -> values, warnings)."""
+    """(one row per run, config keys that differ between runs -> values, warnings). On each
+    run's summary, the review's own rule: a run resumed under other code counts every code
+    version it computed under."""
     rows, configs, warnings = [], [], []
+    computed_under: list[str | None] = []  # every run's commits, each once per run
     for run_dir in find_runs(paths):
-        prov, last = _read(run_dir, warnings)
-        git = prov.get("git") or {}
-        status = prov.get("status", "unknown")
-        if status == "finished" and not (run_dir / rundir.FINAL).exists():
+        run = rundir.run_summary(run_dir)
+        computed_under += run.commits
+        warnings += run.problems
+        warnings += [f"{run_dir}: {d} (which is it?)" for d in run.disagreements]
+        status = run.recorded or "unknown"
+        if status == rundir.FINISHED and run.state != rundir.FINISHED:
             status = "finished?"  # said finished but its final re-test is missing
+        last, prov = run.last, run.provenance
         rows.append({
-            "run": str(run_dir), "robot": prov.get("robot"), "condition": prov.get("condition"),
-            "seed": prov.get("seed"), "status": status,
+            "run": str(run_dir), "robot": run.robot, "condition": run.condition,
+            "seed": run.seed, "status": status,
             "steps": int(last["steps"]) if "steps" in last else 0,
-            "budget": prov.get("budget_steps"),
+            "budget": run.budget,
             "best_post_eval": float(last["best_post_eval"]) if "best_post_eval" in last else None,
-            "commit": (git.get("commit") or "")[:10] or None, "dirty": git.get("dirty"),
+            "commit": (run.commit or "")[:10] or None,
+            "dirty": any(g.get("dirty") for g in run.starts) or run.dirty,
+            "commits": [(c or "")[:10] or "None" for c in run.commits],
             "error": prov.get("error"),
         })
-        # a resumed run may have continued under other code: count every start
-        states = [git, *((r.get("git") or {}) for r in prov.get("resumes") or [])]
-        rows[-1]["commits"] = sorted({(g.get("commit") or "")[:10] or "None" for g in states})
-        rows[-1]["dirty"] = any(g.get("dirty") for g in states) or git.get("dirty")
-        configs.append(_flatten(prov.get("config") or {}))
+        configs.append(run.flat_config)
     keys = sorted({k for c in configs for k in c})
     differing = {k: [c.get(k) for c in configs] for k in keys
                  if len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1}
-    commits = {c for r in rows for c in r["commits"]}
-    if len(commits) > 1:
-        warnings.append(f"runs come from {len(commits)} code versions: "
-                        + ", ".join(sorted(commits)))
+    mixed = rundir.versions_warning(computed_under)
+    if mixed:
+        warnings.append(mixed)
     for r in rows:
         if len(r["commits"]) > 1:
             warnings.append(f"{r['run']} was resumed under other code: "

@@ -40,7 +40,7 @@ import pybullet as pb
 
 from coevolve import numerics, rundir
 from coevolve.body import ROBOTS, Body, make_body
-from coevolve.evolution.engine import EvolutionSettings, Individual
+from coevolve.evolution.engine import EvolutionSettings, Individual, evaluator_spec
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
 from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.world import Simulator
@@ -83,9 +83,7 @@ class Run:
     @property
     def spec(self) -> EvaluatorSpec:
         """The worker spec evolution builds (`Evolution.run`): the same simulator and brain."""
-        s = self.settings
-        return EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
-                             s.body_options)
+        return evaluator_spec(self.settings, camera=True)
 
 
 @contextlib.contextmanager

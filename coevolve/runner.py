@@ -23,7 +23,7 @@ from coevolve import numerics, provenance, rundir, tracking
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, validate
 from coevolve.evolution.engine import Evolution
 from coevolve.records import RunRecorder
-from coevolve.rundir import FINAL, HydraRecord, RunDirError, WriteError
+from coevolve.rundir import HydraRecord, RunDirError, WriteError
 
 log = logging.getLogger("coevolve")
 
@@ -61,7 +61,7 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
     if prov.get("condition") != "coevolving":
         raise RunError(f"{where} is a {prov.get('condition')} run; pre_evolved needs a "
                        "co-evolving run")
-    if prov.get("status") != "finished" or rundir.read_final(path) is None:
+    if not rundir.is_finished(prov, rundir.read_final(path)):
         raise RunError(f"{where} is not finished (status: {prov.get('status')}); finish it "
                        "first (re-run its command to resume it)")
     body, best = rundir.read_best_body(path), rundir.read_best(path)
@@ -128,8 +128,7 @@ def _budget_rule(run_dir: Path, prov: dict[str, Any], budget: int) -> str:
                        "(hydra.run.dir=... or hydra.sweep.dir=...).")
     if budget == recorded:
         return "same"
-    finished = prov.get("status") == "finished" and (run_dir / FINAL).exists()
-    if finished and steps and budget <= steps[-1]:
+    if rundir.is_finished(prov, rundir.read_final(run_dir)) and steps and budget <= steps[-1]:
         return "done"
     return "extend"
 
@@ -214,7 +213,7 @@ def _decide(resolved: dict[str, Any], run_dir: Path, overrides: list[str],
                            "(hydra.run.dir=... or hydra.sweep.dir=...).")
         budget = _budget_rule(run_dir, prov, resolved["budget"]["steps"])
         final = rundir.read_final(run_dir)
-        if prov.get("status") == "finished" and budget != "extend" and final is not None:
+        if budget != "extend" and rundir.is_finished(prov, final):
             log.info("%s is already finished (%s steps); nothing to do", run_dir,
                      prov.get("steps_done"))
             return {"status": "already finished", "started_as": None, "final": final}

@@ -117,35 +117,20 @@ def lock_held(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: flo
 
 
 # ------------------------------------------------------------------------------------ runs
-def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in config.items():
-        if isinstance(v, dict):
-            out |= _flat(v, f"{prefix}{k}.")
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: float,
              now: float) -> RunStatus:
-    """One run's status; a damaged file makes it `damaged`, with the reader's one line."""
-    s = RunStatus(Path(run_dir))
-    try:
-        prov = rundir.read_provenance(run_dir) or {}
-        config = prov.get("config") or rundir.read_config(run_dir) or {}
-        gens = rundir.read_generations(run_dir)
-        final = rundir.read_final(run_dir)
-    except rundir.RunDirError as err:
-        s.state, s.error = DAMAGED, str(err)
+    """One run's status: its summary (`rundir.run_summary`), running while a live process holds
+    its lock; a damaged file makes it `damaged`, with the reader's one line."""
+    run = rundir.run_summary(run_dir)
+    s = RunStatus(Path(run_dir), run.robot or "?", run.condition or "?", run.seed,
+                  budget=run.budget)
+    if run.problems:
+        s.state, s.error = DAMAGED, run.problems[0]
         return s
-    s.robot = (config.get("robot") or {}).get("name") or prov.get("robot") or "?"
-    s.condition = (config.get("condition") or {}).get("name") or prov.get("condition") or "?"
-    s.seed = config.get("seed", prov.get("seed"))
-    s.budget = prov.get("budget_steps") or (config.get("budget") or {}).get("steps")
-    s.config = {k: v for k, v in _flat(config).items()
+    s.config = {k: v for k, v in run.flat_config.items()
                 if not k.startswith(NON_RESULT_KEYS) and k not in IDENTITY_KEYS}
-    s.commit = (prov.get("git") or {}).get("commit")
+    s.commit = run.commit
+    gens = run.generations
     if gens is not None and len(gens):
         s.steps = int(gens["steps"].iloc[-1])
         s.best = float(gens["best_post_eval"].iloc[-1])
@@ -157,12 +142,9 @@ def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: floa
             s.rate = float(gens["steps_per_second"].iloc[-1])
     if lock_held(run_dir, held, stale_seconds, now):
         s.state = RUNNING
-    elif prov.get("status") == "finished" and final is not None:
-        s.state = FINISHED
-    elif prov.get("status") == "failed":
-        s.state, s.error = FAILED, prov.get("error")
     else:
-        s.state = INTERRUPTED
+        s.state = {rundir.FINISHED: FINISHED, rundir.FAILED: FAILED}.get(run.state, INTERRUPTED)
+        s.error = run.error
     if s.state != RUNNING:
         s.rate = math.nan
     return s
@@ -172,8 +154,8 @@ def mark_outliers(runs: list[RunStatus]) -> None:
     """Note the runs of another experiment or older code than most runs in the same tree."""
     if not runs:
         return
-    runs = [r for r in runs if r.state != PENDING]
-    commits = Counter(r.commit for r in runs if r.state != DAMAGED)
+    runs = [r for r in runs if r.state not in (PENDING, DAMAGED)]  # a damaged run has no config
+    commits = Counter(r.commit for r in runs)
     usual_commit = commits.most_common(1)[0][0] if commits else None
     for group in _groups(runs).values():
         keys = Counter(tuple(sorted((k, repr(v)) for k, v in r.config.items())) for r in group)

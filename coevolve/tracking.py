@@ -51,15 +51,13 @@ def tracked(cfg: dict[str, Any], run_dir: Path,
     raise ValueError(f"logger.name={name!r}: allowed none, mlflow")
 
 
-def flat_params(cfg: dict[str, Any], prefix: str = "") -> dict[str, str]:
+def flat_params(cfg: dict[str, Any]) -> dict[str, str]:
     """The resolved config as MLflow parameters: dotted keys, values as text."""
-    out: dict[str, str] = {}
-    for key, value in cfg.items():
-        if isinstance(value, dict):
-            out |= flat_params(value, f"{prefix}{key}.")
-        else:
-            out[f"{prefix}{key}"] = json.dumps(value) if isinstance(value, list) else str(value)
-    return out
+    return rundir.flatten(cfg, leaf=_param)
+
+
+def _param(value: Any) -> str:
+    return json.dumps(value) if isinstance(value, list) else str(value)
 
 
 def _rows(table) -> list[dict[str, Any]]:

@@ -75,10 +75,11 @@ class EvolutionSettings:
         return run_stream(self.seed, self.condition, self.seeding)
 
 
-def evaluator_spec(s: EvolutionSettings) -> EvaluatorSpec:
-    """What the run's workers build: its robot and world, no camera (they never draw)."""
+def evaluator_spec(s: EvolutionSettings, camera: bool = False) -> EvaluatorSpec:
+    """What a run's episodes are built from: its robot, world and brain; `camera` for a renderer
+    (the run's own workers never draw)."""
     return EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
-                         s.body_options, camera=False)
+                         s.body_options, camera=camera)
 
 
 @dataclass

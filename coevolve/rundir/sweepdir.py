@@ -1,0 +1,107 @@
+"""A sweep directory's own records, and finding the runs in it: which directories under a path
+are run directories, which cannot be written, what each job of the latest sweep command did
+(.jobs/), and that command's overrides (Hydra's multirun.yaml)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from coevolve.rundir.names import (
+    DEFAULT_SUBDIR,
+    GENERATIONS,
+    JOBS,
+    PROVENANCE,
+    SWEEP_RECORD,
+    RunDirError,
+)
+from coevolve.rundir.readers import read_json, read_yaml
+from coevolve.rundir.writers import write_json, writing
+
+
+def find_runs(dirs: Iterable[str | Path]) -> list[Path]:
+    """Every run directory under `dirs` (holding generations.csv or provenance.json), once.
+
+    Recursive, because sweeps nest (`<sweep>/<robot>/<condition>/seed_<n>`) and single runs
+    don't; hidden directories (.hydra, .jobs) are skipped and a run's own subdirectories are
+    not searched."""
+    seen: set[Path] = set()
+    found: list[Path] = []
+    for top in dirs:
+        top = Path(top)
+        if not top.is_dir():
+            raise FileNotFoundError(f"{top} does not exist or is not a directory")
+        for root, subdirs, files in os.walk(top):
+            subdirs[:] = sorted(d for d in subdirs if not d.startswith("."))
+            if GENERATIONS in files or PROVENANCE in files:
+                resolved = Path(root).resolve()
+                if resolved not in seen:
+                    seen.add(resolved)
+                    found.append(Path(root))
+                subdirs[:] = []
+    return found
+
+
+def locked_dirs(top: Path) -> list[Path]:
+    """The directories under `top` (itself included) that are not run directories and that
+    this process cannot write: a new run directory could not be made in them."""
+    if not Path(top).is_dir():
+        return []
+    locked = []
+    for root, subdirs, files in os.walk(top):
+        subdirs[:] = sorted(d for d in subdirs if not d.startswith("."))
+        if GENERATIONS in files or PROVENANCE in files:
+            subdirs[:] = []  # a run directory: the run layer says when it cannot be written
+        elif not os.access(root, os.W_OK):
+            locked.append(Path(root))
+    return locked
+
+
+def write_job(sweep_dir: Path, record: dict[str, Any]) -> None:
+    """What one job of a sweep command did, in <sweep dir>/.jobs/<job number>.json."""
+    jobs = Path(sweep_dir) / JOBS
+    with writing(jobs):
+        jobs.mkdir(parents=True, exist_ok=True)
+    write_json(jobs / f"{record['job']}.json", record)
+
+
+def clear_jobs(sweep_dir: Path) -> None:
+    """Forget a previous sweep command's job records."""
+    for old in (Path(sweep_dir) / JOBS).glob("*.json"):
+        old.unlink(missing_ok=True)
+
+
+def read_sweep_task(sweep_dir: Path) -> tuple[list[str], str] | None:
+    """(the task overrides, the job subdirectory pattern) of the latest sweep command over
+    `sweep_dir`, from Hydra's multirun.yaml (None when it is not a sweep directory)."""
+    path = Path(sweep_dir) / SWEEP_RECORD
+    record = read_yaml(path, "it is rewritten by the next sweep command")
+    if record is None:
+        return None
+    hydra = (record.get("hydra") or {}) if isinstance(record, dict) else {}
+    task = (hydra.get("overrides") or {}).get("task")
+    if not isinstance(task, list):
+        return None
+    return [str(t) for t in task], str((hydra.get("sweep") or {}).get("subdir")
+                                       or DEFAULT_SUBDIR)
+
+
+def read_jobs(sweep_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """(the job records of the latest sweep command over `sweep_dir`, in job order; the
+    records that could not be read, each as one line)."""
+    records, problems = [], []
+    for path in sorted((Path(sweep_dir) / JOBS).glob("*.json")):
+        try:
+            record = read_json(path, "it is rewritten by the next sweep command")
+        except RunDirError as err:
+            problems.append(str(err))
+            continue
+        if isinstance(record, dict):
+            records.append(record)
+    return sorted(records, key=lambda r: r.get("job", 0)), problems
+
+
+__all__ = ["clear_jobs", "find_runs", "locked_dirs", "read_jobs", "read_sweep_task",
+           "write_job"]
