@@ -27,7 +27,8 @@ register()
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> dict | None:
     from coevolve.rundir import HydraRecord
-    from coevolve.runner import run  # after Hydra: `--help` and `--cfg` stay fast
+    from coevolve.runner import RunElsewhere, run  # after Hydra: `--help`, `--cfg` stay fast
+    from coevolve.sweep import EXIT_ELSEWHERE
 
     hc = HydraConfig.get()
     # what Hydra itself would write to .hydra/ (hydra.output_subdir=null leaves it to the run)
@@ -38,6 +39,13 @@ def main(cfg: DictConfig) -> dict | None:
             return run(typed(cfg), hc.runtime.output_dir, list(hc.overrides.task), record)
     except Interrupted as stop:  # recorded in the run directory, said in one line: no traceback
         raise SystemExit(stop.exit_code) from None
+    except RunElsewhere as err:  # not a failure: the other process reports the run
+        if hc.mode != RunMode.MULTIRUN:
+            print(f"coevolve: {err}", file=sys.stderr)
+            raise SystemExit(EXIT_ELSEWHERE) from None
+        log.warning("%s", err)
+        return {"status": "being run elsewhere", "error": str(err),
+                "holder": str(err.holder or "another process")}
     except Exception as err:
         if hc.mode != RunMode.MULTIRUN:
             raise

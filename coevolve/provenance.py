@@ -61,6 +61,17 @@ def machine() -> dict[str, Any]:
             "command": list(getattr(sys, "orig_argv", [sys.executable, *sys.argv]))}
 
 
+def stopped(prov: dict[str, Any]) -> str | None:
+    """What a run's last interruption was, in words (`SIGTERM at 1,234 steps`), while it is
+    interrupted."""
+    stops = prov.get("interruptions") or []
+    if prov.get("status") != "interrupted" or not stops:
+        return None
+    last = stops[-1]
+    requeued = ", requeued" if last.get("requeued") else ""
+    return f"{last.get('signal')} at {last.get('steps_done') or 0:,} steps{requeued}"
+
+
 def find_runs(paths: list[Path]) -> list[Path]:
     """Every run directory under `paths`, resolved, sorted."""
     return sorted({p.resolve() for p in rundir.find_runs(paths)})
@@ -109,7 +120,7 @@ def review(paths: list[Path]) -> tuple[list[dict[str, Any]], dict[str, list[Any]
             "budget": prov.get("budget_steps"),
             "best_post_eval": float(last["best_post_eval"]) if "best_post_eval" in last else None,
             "commit": (git.get("commit") or "")[:10] or None, "dirty": git.get("dirty"),
-            "error": prov.get("error"),
+            "error": prov.get("error"), "stopped": stopped(prov),
         })
         # a resumed run may have continued under other code: count every start
         states = [git, *((r.get("git") or {}) for r in prov.get("resumes") or [])]

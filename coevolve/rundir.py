@@ -11,18 +11,20 @@ diagnosed once, the same way, for every reader.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import io
 import json
 import logging
 import math
 import os
 import re
+import shutil
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import IO, Any, TypeVar
 
 import numpy as np
 
@@ -46,7 +48,7 @@ PREVIOUS_CHECKPOINT = "checkpoint.previous.npz"  # the fallback if CHECKPOINT is
 LOG = "coevolve.log"
 LOCK = ".lock"
 TRACKING = "mlflow.json"  # with logger=mlflow: the MLflow run this run continues
-JOBS = ".jobs"  # in a sweep directory: one record per job of the latest sweep command
+JOBS = ".jobs"  # in a sweep directory: .jobs/<command>/<job number>.json, per sweep command
 SWEEP_RECORD = "multirun.yaml"  # in a sweep directory: Hydra's record of the latest command
 DEFAULT_SUBDIR = "${robot.name}/${condition.name}/seed_${seed}"
 # provenance.json's status: interrupted is a stop signal's end (its last entry of
@@ -699,18 +701,47 @@ def locked_dirs(top: Path) -> list[Path]:
 
 
 # ------------------------------------------------------------------------------ sweep jobs
-def write_job(sweep_dir: Path, record: dict[str, Any]) -> None:
-    """What one job of a sweep command did, in <sweep dir>/.jobs/<job number>.json."""
+def _jobs_dir(sweep_dir: Path, command: str | None) -> Path:
+    return Path(sweep_dir) / JOBS / command if command else Path(sweep_dir) / JOBS
+
+
+def open_jobs(sweep_dir: Path, command: str) -> IO[str]:
+    """The folder of one sweep command's job records, .jobs/<command>/, held (its .lock) for as
+    long as the returned file is open: the command's driver keeps it open to its end. The
+    records of the commands that are over (nobody holds their folder) are removed, never a
+    running command's, so two sweeps on one directory never mix or clear each other's."""
     jobs = Path(sweep_dir) / JOBS
+    mine = _jobs_dir(sweep_dir, command)
+    with writing(mine):
+        mine.mkdir(parents=True, exist_ok=True)
+        held = open(mine / LOCK, "a")  # noqa: SIM115 - open for as long as the command runs
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    for old in jobs.glob("*.json"):  # records of coevolve before one folder per command
+        old.unlink(missing_ok=True)
+    for other in jobs.iterdir():
+        if other != mine and other.is_dir() and not _held(other / LOCK):
+            shutil.rmtree(other, ignore_errors=True)
+    return held
+
+
+def _held(path: Path) -> bool:
+    try:
+        with open(path) as f:
+            fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:  # no lock file (an older layout) or unreadable: over
+        return False
+    return False
+
+
+def write_job(sweep_dir: Path, record: dict[str, Any], command: str | None) -> None:
+    """What one job of a sweep command did, in .jobs/<command>/<job number>.json (None: a job
+    that does not know its command, in .jobs/)."""
+    jobs = _jobs_dir(sweep_dir, command)
     with writing(jobs):
         jobs.mkdir(parents=True, exist_ok=True)
     write_json(jobs / f"{record['job']}.json", record)
-
-
-def clear_jobs(sweep_dir: Path) -> None:
-    """Forget a previous sweep command's job records."""
-    for old in (Path(sweep_dir) / JOBS).glob("*.json"):
-        old.unlink(missing_ok=True)
 
 
 def read_sweep_task(sweep_dir: Path) -> tuple[list[str], str] | None:
@@ -736,11 +767,11 @@ def read_sweep_task(sweep_dir: Path) -> tuple[list[str], str] | None:
                                        or DEFAULT_SUBDIR)
 
 
-def read_jobs(sweep_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:
-    """(the job records of the latest sweep command over `sweep_dir`, in job order; the
-    records that could not be read, each as one line)."""
+def read_jobs(sweep_dir: Path, command: str | None) -> tuple[list[dict[str, Any]], list[str]]:
+    """(the job records of one sweep command over `sweep_dir`, in job order; the records that
+    could not be read, each as one line)."""
     records, problems = [], []
-    for path in sorted((Path(sweep_dir) / JOBS).glob("*.json")):
+    for path in sorted(_jobs_dir(sweep_dir, command).glob("*.json")):
         try:
             record = read_json(path, "it is rewritten by the next sweep command")
         except RunDirError as err:

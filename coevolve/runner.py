@@ -8,18 +8,15 @@ provenance.json up to date (running -> finished, or failed with the error).
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import logging
-import os
 import socket
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
 
-from coevolve import numerics, provenance, rundir, tracking
+from coevolve import lock, numerics, provenance, rundir, tracking
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, validate
 from coevolve.evolution.engine import Evolution
 from coevolve.records import RunRecorder
@@ -32,6 +29,15 @@ log = logging.getLogger("coevolve")
 class RunError(CompactHydraException, RuntimeError):
     """A run that cannot start as asked (bad source, a directory holding another experiment);
     Hydra prints just the message."""
+
+
+class RunElsewhere(RunError):
+    """Another process runs this run now (its lock is held): not a failure of this command, and
+    said as such (a sweep counts it apart; exit code 3)."""
+
+    def __init__(self, busy: lock.Busy) -> None:
+        super().__init__(str(busy))
+        self.holder = busy.holder
 
 
 # --------------------------------------------------------------------------- config -> settings
@@ -150,33 +156,6 @@ def _nothing_computed(run_dir: Path, prov: dict[str, Any]) -> bool:
             and not rundir.has_checkpoint(run_dir) and _steps_done(run_dir) == 0)
 
 
-@contextlib.contextmanager
-def _exclusive(run_dir: Path) -> Iterator[None]:
-    """Hold the run directory's lock, so two processes (a sweep re-run while the first one's
-    Slurm jobs still run) never write one run. The kernel drops it when the process dies."""
-    path = run_dir / rundir.LOCK
-    with rundir.writing(path):
-        f = open(path, "a+")  # noqa: SIM115 - closed by the with below, around the run
-    with f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.seek(0)
-            holder = f.read().strip() or "another process"
-            raise RunError(f"{run_dir} is being run by {holder}; not starting it twice") from None
-        with rundir.writing(path):  # a full disk: one line, not a traceback
-            f.seek(0)
-            f.truncate()
-            f.write(f"pid {os.getpid()} on {socket.gethostname()} since {provenance.now()}\n")
-            f.flush()
-        try:
-            yield
-        finally:
-            f.seek(0)
-            f.truncate()
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
 def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None,
         hydra: HydraRecord | None = None) -> dict[str, Any]:
     """Run (or resume, or recognise as finished) the run of `cfg` in `run_dir`.
@@ -224,12 +203,16 @@ def _decide(resolved: dict[str, Any], run_dir: Path, overrides: list[str],
         raise RunError(rundir.unwritable_message(run_dir, blocked))
     with rundir.writing(run_dir):
         run_dir.mkdir(parents=True, exist_ok=True)
-    with _exclusive(run_dir):
-        if prov is None and hydra is not None:
-            rundir.write_hydra_record(run_dir, hydra)
-        log_file = rundir.job_log(run_dir) if hydra is not None else contextlib.nullcontext()
-        with log_file:
-            return _run(resolved, run_dir, prov, overrides, hydra)
+    try:
+        with lock.holding(run_dir):  # Busy comes only from here: one run per directory
+            if prov is None and hydra is not None:
+                rundir.write_hydra_record(run_dir, hydra)
+            log_file = (rundir.job_log(run_dir) if hydra is not None
+                        else contextlib.nullcontext())
+            with log_file:
+                return _run(resolved, run_dir, prov, overrides, hydra)
+    except lock.Busy as busy:
+        raise RunElsewhere(busy) from None
 
 
 def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
@@ -332,9 +315,10 @@ def _interrupted(run_dir: Path, prov: dict[str, Any], stop: Interrupted,
                "generation": kept[0], "steps_done": kept[1], "host": socket.gethostname()}
     how = ("the job was requeued: it continues from there when it starts again"
            if stop.requeued else "the same command continues it")
-    where = (f"generation {kept[0]}, {kept[1]} steps (its checkpoint)" if kept[0] is not None
-             else f"{kept[1]} steps")
-    log.warning("%s: interrupted by %s at %s; %s", run_dir, stop.signal_name, where, how)
+    where = (f"at generation {kept[0]}, {kept[1]} steps (its checkpoint)"
+             if kept[0] is not None else f"at {kept[1]} steps" if kept[1]
+             else "before its first generation")
+    log.warning("%s: interrupted by %s %s; %s", run_dir, stop.signal_name, where, how)
     return {"status": "interrupted", "error": None, "ended": at, "steps_done": kept[1],
             "interruptions": [*prov.get("interruptions", []), stopped]}
 
@@ -353,4 +337,4 @@ def _steps_done(run_dir: Path) -> int:
     return steps[-1] if steps else 0
 
 
-__all__ = ["ConfigError", "RunError", "load_source", "run"]
+__all__ = ["ConfigError", "RunElsewhere", "RunError", "load_source", "run"]

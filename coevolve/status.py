@@ -20,17 +20,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import socket
 import sys
 import time
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from coevolve import rundir
+from coevolve import lock, provenance, rundir
 from coevolve.config import NON_RESULT_KEYS
 
 RUNNING, REQUEUED, INTERRUPTED, FINISHED, FAILED, DAMAGED, PENDING = (
@@ -70,51 +69,22 @@ class RunStatus:
 
 
 # ------------------------------------------------------------------------------------ locks
-def held_locks() -> set[tuple[int, int, int]]:
-    """(major, minor, inode) of every file locked on this host (Linux's /proc/locks)."""
-    try:
-        text = Path("/proc/locks").read_text()
-    except OSError:
-        return set()
-    held = set()
-    for line in text.splitlines():
-        parts = line.split()
-        dev = next((p for p in parts if p.count(":") == 2), None)
-        if dev is None:
-            continue
-        major, minor, inode = dev.split(":")
-        try:
-            held.add((int(major, 16), int(minor, 16), int(inode)))
-        except ValueError:
-            continue
-    return held
-
-
-def _holder_host(text: str) -> str | None:
-    """The host of the runner's lock record `pid N on HOST since T`."""
-    words = text.split()
-    return words[3] if len(words) >= 4 and words[0] == "pid" and words[2] == "on" else None
-
-
 def _last_write(run_dir: Path) -> float:
     names = (rundir.GENERATIONS, rundir.LOG, rundir.CHECKPOINT, rundir.PROVENANCE)
     times = [(run_dir / n).stat().st_mtime for n in names if (run_dir / n).exists()]
     return max(times, default=0.0)
 
 
-def lock_held(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: float,
+def lock_held(run_dir: Path, held: Mapping[lock.FileId, int], stale_seconds: float,
               now: float) -> bool:
     """Whether a live process runs `run_dir` (see the module docstring)."""
-    path = run_dir / rundir.LOCK
     try:
-        st = path.stat()
-        text = path.read_text(errors="replace").strip()
+        if lock.file_id(run_dir / rundir.LOCK) in held:
+            return True
     except OSError:
         return False
-    if (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino) in held:
-        return True
-    host = _holder_host(text)
-    if host is None or host == socket.gethostname():
+    holder = lock.holder(run_dir)
+    if holder is None or holder.host == socket.gethostname():
         return False  # released (the runner empties it), or held here by nobody: stale
     return now - _last_write(run_dir) < stale_seconds
 
@@ -130,7 +100,7 @@ def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: float,
+def read_run(run_dir: Path, held: Mapping[lock.FileId, int], stale_seconds: float,
              now: float) -> RunStatus:
     """One run's status; a damaged file makes it `damaged`, with the reader's one line."""
     s = RunStatus(Path(run_dir))
@@ -160,6 +130,7 @@ def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: floa
             s.rate = float(gens["steps_per_second"].iloc[-1])
     if lock_held(run_dir, held, stale_seconds, now):
         s.state = RUNNING
+        s.notes.append(f"run by {lock.holder(run_dir) or 'another process'}")
     elif prov.get("status") == "finished" and final is not None:
         s.state = FINISHED
     elif prov.get("status") == "failed":
@@ -175,17 +146,12 @@ def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: floa
 def _interruption(s: RunStatus, prov: dict[str, Any]) -> None:
     """What stopped an interrupted run, when it says (a stop signal; a job the job system put
     back in its queue is `requeued`: it continues by itself)."""
-    stops = prov.get("interruptions") or []
-    if prov.get("status") != "interrupted" or not stops:
+    said = provenance.stopped(prov)
+    if said is None:
         return  # killed (kill -9, a lost node): nothing recorded
-    last = stops[-1]
-    if last.get("requeued"):
+    s.notes.append(said)
+    if prov["interruptions"][-1].get("requeued"):
         s.state = REQUEUED
-        n = sum(bool(x.get("requeued")) for x in stops)
-        s.notes.append(f"in the job queue to continue from {last.get('steps_done', 0):,} steps "
-                       f"(requeue {n})")
-    else:
-        s.notes.append(f"{last.get('signal')} at {last.get('steps_done', 0):,} steps")
 
 
 def mark_outliers(runs: list[RunStatus]) -> None:
@@ -254,7 +220,7 @@ def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:
 
 def collect(dirs: Sequence[str | Path], stale_minutes: float = 15.0) -> list[RunStatus]:
     now = time.time()
-    held = held_locks()
+    held = lock.held()
     found = rundir.find_runs(dirs)
     runs = [read_run(d, held, stale_minutes * 60.0, now) for d in found]
     existing = {d.resolve() for d in found}

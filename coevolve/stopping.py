@@ -8,6 +8,11 @@ last completed generation in its checkpoint on the way out, and the run layer re
 while the run winds down (a second Ctrl-C, the SIGTERM that follows a Slurm requeue), so the
 winding down is never cut short by one of them.
 
+A process whose runs are its children (a joblib or submitit_local sweep's driver) passes the
+signal on to each child that holds a run's lock and waits for them to record it (at most
+`PASS_ON_SECONDS`) before it stops itself: joblib kills its workers outright once the driver
+stops.
+
 A job system's own handler of a user signal (submitit checkpoints and requeues a job on USR2
 before its time limit) stays in charge of that signal: the run only learns that it is stopping,
 and whether the job was requeued.
@@ -17,11 +22,16 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from types import FrameType
 from typing import Any
+
+from coevolve import lock
 
 log = logging.getLogger("coevolve")
 
@@ -30,6 +40,7 @@ STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 REQUEUE_SIGNALS = (signal.SIGUSR1, signal.SIGUSR2)
 
 Handler = Callable[[int, FrameType | None], Any]
+PASS_ON_SECONDS = 30.0  # how long a sweep's driver waits for its jobs' runs to stop
 
 
 class Interrupted(BaseException):
@@ -61,9 +72,9 @@ class _Stopper:
 
     def stop(self, signum: int, frame: FrameType | None) -> None:
         if self.stopping is not None:
-            log.info("%s: already stopping", signal.Signals(signum).name)
             return
         self.stopping = signum
+        pass_on(signum)
         raise Interrupted(signum)
 
     def around(self, theirs: Handler) -> Handler:
@@ -83,6 +94,41 @@ class _Stopper:
 
 
 _stopper = _Stopper()
+
+
+def stopped_by() -> str | None:
+    """The stop signal this process is stopping for (None: it is not stopping)."""
+    return None if _stopper.stopping is None else signal.Signals(_stopper.stopping).name
+
+
+def _parent(pid: int) -> int | None:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return int(stat[stat.rindex(")") + 2:].split()[1])  # after "pid (comm) state"
+
+
+def _child_runs() -> set[int]:
+    """This process's children that run a run now (they hold a lock: a run directory's)."""
+    me = os.getpid()
+    return {pid for pid in lock.held().values() if pid != me and _parent(pid) == me}
+
+
+def pass_on(signum: int, patience: float = PASS_ON_SECONDS) -> None:
+    """Send `signum` to the child processes that run a run and wait until they have stopped
+    it (released its lock), at most `patience` seconds."""
+    children = _child_runs()
+    for pid in children:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signum)
+    deadline = time.monotonic() + patience
+    while children and time.monotonic() < deadline:
+        time.sleep(0.05)
+        children &= _child_runs()
+    if children:
+        log.warning("%d job(s) did not stop within %.0f s of %s", len(children), patience,
+                    signal.Signals(signum).name)
 
 
 @contextlib.contextmanager
@@ -114,4 +160,4 @@ def stop_signals() -> Iterator[None]:
                 signal.signal(s, handler)
 
 
-__all__ = ["Interrupted", "STOP_SIGNALS", "stop_signals"]
+__all__ = ["Interrupted", "STOP_SIGNALS", "pass_on", "stop_signals", "stopped_by"]

@@ -9,8 +9,11 @@ Kill-and-resume lives in test_resume.py.
 from __future__ import annotations
 
 import json
+import logging
 import math
+import re
 import shutil
+import statistics
 from pathlib import Path
 
 import numpy as np
@@ -406,6 +409,19 @@ def test_every_episode_counts_and_the_run_stops_after_the_generation_crossing_th
                 for r in short] == [{k: v for k, v in r.items()
                                      if k not in WALL_CLOCK_COLUMNS}
                                     for r in rows[:len(short)]]
+
+
+def test_the_logged_rate_counts_the_steps_simulated_in_its_window(tmp_path, caplog):
+    """The log's steps/s is over the last generations' wall time and the steps simulated in it.
+    The generation whose candidates were computed ahead, and whose post-evaluation then runs
+    alone (the budget is near), used to show all its steps over the post-evaluation's time
+    alone: 44 episodes' steps over 3 episodes' time (issue 20: "152021 steps/s")."""
+    caplog.set_level(logging.INFO, logger="coevolve")
+    run_inprocess(tmp_path / "run", ["robot=walker", "budget.steps=8000", "seed=1"])
+    rates = [float(m.group(1)) for r in caplog.records
+             if (m := re.search(r"\| (\d+) steps/s \|", r.getMessage()))]
+    assert len(rates) == len(generations(tmp_path / "run")) >= 5
+    assert max(rates) < 3 * statistics.median(rates), rates
 
 
 # --------------------------------------------------------------------------- 7. bad input

@@ -22,7 +22,7 @@ from helpers import (
 )
 
 from analysis.synthetic import write_run
-from coevolve import status
+from coevolve import lock, status
 
 pytestmark = pytest.mark.slow
 
@@ -76,6 +76,26 @@ def test_status_of_finished_running_interrupted_failed_and_stale_runs(tmp_path):
     assert _row(after, 0, "coevolving").split()[3] == "interrupted"
 
 
+def test_a_stopped_run_says_what_stopped_it_and_a_requeued_one_is_requeued(tmp_path):
+    """Runs a stop signal ended: interrupted, with the signal and the steps kept; one whose job
+    was put back in the job system's queue is requeued (it continues by itself)."""
+    base = tmp_path / "sweep" / "walker" / "fixed"
+    stops = {0: [{"signal": "SIGTERM", "steps_done": 1234, "requeued": False}],
+             1: [{"signal": "SIGUSR2", "steps_done": 500, "requeued": True},
+                 {"signal": "SIGUSR2", "steps_done": 2345, "requeued": True}]}
+    for seed, stopped in stops.items():
+        run = write_run(base / f"seed_{seed}", seed=seed, condition="fixed",
+                        budget_steps=10_000, n_generations=20, status="interrupted",
+                        fraction_done=0.5)
+        prov = json.loads((run / "provenance.json").read_text())
+        (run / "provenance.json").write_text(json.dumps(prov | {"interruptions": stopped}))
+    text = status.render(status.collect([tmp_path / "sweep"]), [tmp_path / "sweep"])
+    assert _row(text, 0).split()[3] == "interrupted" and "SIGTERM at 1,234 steps" in _row(text, 0)
+    assert _row(text, 1).split()[3] == "requeued", text
+    assert "SIGUSR2 at 2,345 steps, requeued" in _row(text, 1)
+    assert "1 requeued, 1 interrupted" in text.split("\n\n")[1]
+
+
 def test_jobs_not_started_are_pending_and_other_configs_are_marked(tmp_path):
     sweep = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "coevolve", "-m", "robot=walker", "condition=fixed",
@@ -123,15 +143,15 @@ def test_no_runs_and_a_missing_directory(tmp_path):
     assert status.main([str(tmp_path / "nope")]) == 2
 
 
-def test_held_locks_are_read_from_the_kernel(tmp_path):
+def test_held_locks_are_read_from_the_kernel_with_their_holder(tmp_path):
     import fcntl
 
     path = tmp_path / ".lock"
     with open(path, "w") as f:
         fcntl.flock(f, fcntl.LOCK_EX)
         st = path.stat()
-        assert (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino) in status.held_locks()
-    assert (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino) not in status.held_locks()
+        assert lock.held()[(os.major(st.st_dev), os.minor(st.st_dev), st.st_ino)] == os.getpid()
+    assert (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino) not in lock.held()
 
 
 def test_durations_read_like_a_clock():

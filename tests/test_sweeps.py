@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from helpers import cli_env
 
+from coevolve import lock, status
 from coevolve.records import WALL_CLOCK_COLUMNS
 
 pytestmark = pytest.mark.slow
@@ -68,9 +69,10 @@ def prov(run_dir: Path) -> dict:
 
 
 def jobs(sweep_dir: Path) -> dict[str, dict]:
-    """This sweep command's job records, by run name."""
+    """The latest sweep command's job records, by run name."""
     out = {}
-    for path in (sweep_dir / ".jobs").glob("*.json"):
+    latest = max((sweep_dir / ".jobs").iterdir())  # .jobs/<start time>-<host>-<pid>/
+    for path in latest.glob("*.json"):
         record = json.loads(path.read_text())
         out[str(Path(record["run"]).relative_to(sweep_dir))] = record
     return out
@@ -207,6 +209,78 @@ def test_pre_evolved_from_a_sweep_and_one_failed_job(smoke, tmp_path):
     assert again.returncode == 0, again.stdout + again.stderr[-3000:]
     assert "4 jobs: 1 ran, 3 already finished" in again.stdout, again.stdout
     assert prov(bad)["status"] == "finished"
+
+
+# ------------------------------------------------------------ two commands on one directory
+def test_a_run_another_process_holds_is_being_run_elsewhere(smoke, tmp_path):
+    """A run whose lock another process holds is not run twice, nor counted as run or failed:
+    the summary says who runs it, the sweep exits 3, and coevolve.status names the same holder.
+    A single run exits 3 with the same line."""
+    sweep_dir = copy_sweep(smoke, tmp_path / "multirun")
+    shutil.rmtree(sweep_dir / "walker" / "fixed" / "seed_1")
+    held = sweep_dir / "walker" / "fixed" / "seed_0"  # as if still running
+    (held / "final.json").unlink()
+    (held / "provenance.json").write_text(json.dumps(prov(held) | {"status": "running"}))
+    with lock.holding(held):  # this process runs it, as another sweep would
+        before = snapshot(held)
+        holder = str(lock.holder(held))
+        proc = sweep(sweep_dir, "robot=walker", "condition=fixed", "seed=0,1")
+        single = coevolve("robot=walker", "condition=fixed", "seed=0", *FAST,
+                          f"hydra.run.dir={held}", cwd=tmp_path)
+        table = status.render(status.collect([sweep_dir]), [sweep_dir])
+    assert proc.returncode == 3, proc.stdout + proc.stderr[-3000:]
+    assert "sweep " in proc.stdout and "2 jobs: 1 ran, 1 being run elsewhere" in proc.stdout
+    (said,) = [line for line in proc.stdout.splitlines() if "ELSEWHERE" in line]
+    assert f"ELSEWHERE walker/fixed/seed_0: being run by {holder}" in said, proc.stdout
+    assert jobs(sweep_dir)["walker/fixed/seed_0"]["status"] == "being run elsewhere"
+    assert snapshot(held) == before  # untouched
+    row = next(line for line in table.splitlines() if line.split()[:3] == ["walker", "fixed", "0"])
+    assert row.split()[3] == "running" and f"run by {holder}" in row, table
+    assert single.returncode == 3
+    assert single.stderr.strip().endswith(f"{held} is being run by {holder}; not starting it "
+                                          "twice"), single.stderr
+
+
+def test_two_sweeps_on_one_directory_each_say_what_they_did(tmp_path):
+    """The same sweep launched again while the first still runs: each run is done once, by one
+    of them; each summary counts its own jobs (ran, already finished, or being run elsewhere by
+    the other), and exits 3 exactly when it found one of its runs being run elsewhere."""
+    sweep_dir = tmp_path / "multirun"
+    grid = ("robot=walker", "condition=fixed", "seed=0,1,2,3", "budget.steps=6000")
+    command = [sys.executable, "-m", "coevolve", "-m", *grid, *FAST[1:],
+               f"hydra.sweep.dir={sweep_dir}"]
+    env = cli_env()
+    first = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (sweep_dir / "walker" / "fixed" / "seed_0" / "provenance.json").exists():
+        assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+        time.sleep(0.05)
+    second = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    outs = [p.communicate(timeout=OUTER_TIMEOUT * 2) for p in (first, second)]
+    outcomes: dict[str, list[str]] = {}
+    for proc, (out, err) in zip((first, second), outs, strict=True):
+        head = next(line for line in out.splitlines() if line.startswith("sweep "))
+        counts = dict(reversed(part.split(" ", 1)) for part in
+                      head.split(": ", 2)[2].split(", "))
+        assert sum(map(int, counts.values())) == 4, head
+        assert set(counts) <= {"ran", "already finished", "being run elsewhere"}, head
+        assert proc.returncode == (3 if "being run elsewhere" in counts else 0), out + err
+        elsewhere = [line for line in out.splitlines() if "ELSEWHERE" in line]
+        assert len(elsewhere) == int(counts.get("being run elsewhere", 0)), out
+    for folder in (sweep_dir / ".jobs").iterdir():  # one folder of records per command
+        for record in folder.glob("*.json"):
+            r = json.loads(record.read_text())
+            outcomes.setdefault(Path(r["run"]).name, []).append(r["status"])
+    assert sorted(outcomes) == [f"seed_{s}" for s in range(4)], outcomes
+    assert any("being run elsewhere" in o for o in outcomes.values()), outcomes
+    for run in run_dirs(sweep_dir):
+        said = outcomes[run.name]
+        assert sorted(said) in (["being run elsewhere", "finished"],
+                                ["already finished", "finished"]), (run, said)  # run once
+        p = prov(run)
+        assert p["status"] == "finished" and p["resumes"] == [], run  # started once, never again
 
 
 def test_directory_holding_another_experiment_is_refused(smoke, tmp_path):

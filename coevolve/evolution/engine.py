@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -36,6 +37,7 @@ from coevolve.rundir import CHECKPOINT, read_checkpoint, write_checkpoint
 from coevolve.world import TASKS, Task, WorldSettings
 
 log = logging.getLogger("coevolve")
+RATE_WINDOW = 10  # generations over which the log's steps/s is measured
 
 
 @dataclass(frozen=True)
@@ -141,6 +143,8 @@ class Evolution:
         # completed generation
         self.kept: tuple[int, int] | None = None
         self._completed: dict[str, np.ndarray] | None = None
+        # (steps simulated, wall seconds) of the last generations, for the log's rate
+        self._recent: deque[tuple[int, float]] = deque(maxlen=RATE_WINDOW)
 
     # ------------------------------------------------------------------------------- state
     def _fresh(self) -> None:
@@ -358,13 +362,24 @@ class Evolution:
         self.timings.generations.append(wall)
         self.timings.es.append(es_seconds)
         self.timings.episode_seconds.append(sum(o.seconds for o in evaluated))
-        eta = (self.s.budget_steps - self.steps) / max(row["steps_per_second"], 1e-9)
+        self._recent.append((sum(o.steps for o in evaluated), wall))
+        rate = self._rate()
+        eta = (self.s.budget_steps - self.steps) / max(rate, 1e-9)
         log.info("gen %d | steps %d/%d (%.0f%%) | best %.2f mean %.2f | post %.2f (best %.2f) "
                  "| %.0f steps/s | ETA %s", g + 1, self.steps, self.s.budget_steps,
                  100 * min(1.0, self.steps / self.s.budget_steps), row["fitness_best"],
-                 row["fitness_mean"], post_eval, self.best.post_eval, row["steps_per_second"],
+                 row["fitness_mean"], post_eval, self.best.post_eval, rate,
                  _duration(max(0.0, eta)))
         return ahead
+
+    def _rate(self) -> float:
+        """Environment steps per second over the last RATE_WINDOW generations, counting the
+        steps simulated in their wall time: episodes computed ahead count in the generation
+        that ran them (a generation whose candidates came ahead simulates only its
+        post-evaluation, and would otherwise show its candidates' steps over that short time)."""
+        steps = sum(n for n, _ in self._recent)
+        seconds = sum(t for _, t in self._recent)
+        return steps / seconds if seconds > 0 else 0.0
 
     def _variation(self) -> None:
         """Every `variation_every` steps: mean |change| of brain and body genes since the last
