@@ -20,7 +20,8 @@ from coevolve import lock, numerics, provenance, rundir, tracking
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, validate
 from coevolve.evolution.engine import Evolution
 from coevolve.records import RunRecorder
-from coevolve.rundir import FINAL, HydraRecord, RunDirError, WriteError
+from coevolve.robots import PAPER_BODY_KEYS
+from coevolve.rundir import HydraRecord, RunDirError, WriteError
 from coevolve.stopping import Interrupted
 
 log = logging.getLogger("coevolve")
@@ -68,7 +69,7 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
     if prov.get("condition") != "coevolving":
         raise RunError(f"{where} is a {prov.get('condition')} run; pre_evolved needs a "
                        "co-evolving run")
-    if prov.get("status") != "finished" or rundir.read_final(path) is None:
+    if not rundir.is_finished(prov, rundir.read_final(path)):
         raise RunError(f"{where} is not finished (status: {prov.get('status')}); finish it "
                        "first (re-run its command to resume it)")
     body, best = rundir.read_best_body(path), rundir.read_best(path)
@@ -76,7 +77,7 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
         raise RunError(f"{where} is finished but has no {rundir.BEST_BODY} or {rundir.BEST}")
     genes = best["body_genes"].tolist()
     src_robot = (prov.get("config") or {}).get("robot", {})
-    for key in ("change_rate", "angle_range", "limit_range", "start_lift"):
+    for key in (*PAPER_BODY_KEYS, "options"):  # what builds the bodies
         if src_robot.get(key) != cfg["robot"].get(key):
             raise RunError(f"{where} built its bodies with robot.{key}={src_robot.get(key)}; "
                            f"this run has robot.{key}={cfg['robot'].get(key)}")
@@ -135,8 +136,7 @@ def _budget_rule(run_dir: Path, prov: dict[str, Any], budget: int) -> str:
                        "(hydra.run.dir=... or hydra.sweep.dir=...).")
     if budget == recorded:
         return "same"
-    finished = prov.get("status") == "finished" and (run_dir / FINAL).exists()
-    if finished and steps and budget <= steps[-1]:
+    if rundir.is_finished(prov, rundir.read_final(run_dir)) and steps and budget <= steps[-1]:
         return "done"
     return "extend"
 
@@ -194,7 +194,7 @@ def _decide(resolved: dict[str, Any], run_dir: Path, overrides: list[str],
                            "(hydra.run.dir=... or hydra.sweep.dir=...).")
         budget = _budget_rule(run_dir, prov, resolved["budget"]["steps"])
         final = rundir.read_final(run_dir)
-        if prov.get("status") == "finished" and budget != "extend" and final is not None:
+        if budget != "extend" and rundir.is_finished(prov, final):
             log.info("%s is already finished (%s steps); nothing to do", run_dir,
                      prov.get("steps_done"))
             return {"status": "already finished", "started_as": None, "final": final}

@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from coevolve.__main__ import REPEAT_HYDRA, saved_config_args
 from coevolve.config import (
     CONDITIONS,
-    ROBOTS,
+    CONFIG_DIR,
     ConfigError,
     available_cores,
     plain,
@@ -28,12 +28,12 @@ from coevolve.config import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
+ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
 
 
 def composed(*overrides: str, hydra: bool = False):
     register()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return compose(config_name="config", overrides=list(overrides),
                        return_hydra_config=hydra)
 

@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from coevolve.body import make_body
+from coevolve import robots
 from coevolve.brain import Network, Normaliser
 from coevolve.evolution.es import ESSettings, OpenAIES
 from coevolve.evolution.evaluation import (
@@ -34,7 +34,7 @@ from coevolve.evolution.evaluation import (
 from coevolve.evolution.genome import Genome
 from coevolve.evolution.seeds import CENTROID, Purpose, Seeding, chance, run_stream, seed_for
 from coevolve.rundir import CHECKPOINT, read_checkpoint, write_checkpoint
-from coevolve.world import TASKS, Task, WorldSettings
+from coevolve.world import Task, WorldSettings
 
 log = logging.getLogger("coevolve")
 RATE_WINDOW = 10  # generations over which the log's steps/s is measured
@@ -67,8 +67,8 @@ class EvolutionSettings:
             raise ValueError(f"budget.steps is {self.budget_steps}; it must be > 0")
         if self.workers < 1:
             raise ValueError(f"evaluation.workers is {self.workers}; it must be >= 1")
-        if self.robot not in TASKS:
-            raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(TASKS)}")
+        if self.robot not in robots.ROBOTS:
+            raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(robots.names())}")
         run_stream(self.seed, self.condition, self.seeding)  # refuses an unknown seeding
 
     @property
@@ -77,10 +77,11 @@ class EvolutionSettings:
         return run_stream(self.seed, self.condition, self.seeding)
 
 
-def evaluator_spec(s: EvolutionSettings) -> EvaluatorSpec:
-    """What the run's workers build: its robot and world, no camera (they never draw)."""
+def evaluator_spec(s: EvolutionSettings, camera: bool = False) -> EvaluatorSpec:
+    """What a run's episodes are built from: its robot, world and brain; `camera` for a renderer
+    (the run's own workers never draw)."""
     return EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
-                         s.body_options, camera=False)
+                         s.body_options, camera=camera)
 
 
 @dataclass
@@ -131,8 +132,9 @@ class Evolution:
         self.s = settings
         self.state_dir = Path(state_dir)
         self.recorder = recorder
-        body = make_body(settings.robot, settings.squash, **dict(settings.body_options))
-        task = settings.task or TASKS[settings.robot]
+        robot = robots.robot(settings.robot)
+        body = robot.make_body(settings.squash, **dict(settings.body_options))
+        task = settings.task or robot.task
         self.network = Network(task.n_obs, task.n_actions, settings.hidden)
         source = None if settings.source_body is None else np.array(settings.source_body)
         self.genome = Genome.make(settings.condition, self.network.n_params, body.n_genes, source)
