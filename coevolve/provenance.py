@@ -90,7 +90,7 @@ def review(paths: list[Path]) -> tuple[list[dict[str, Any]], dict[str, list[Any]
             "commit": (run.commit or "")[:10] or None,
             "dirty": any(g.get("dirty") for g in run.starts) or run.dirty,
             "commits": [(c or "")[:10] or "None" for c in run.commits],
-            "error": prov.get("error"),
+            "error": prov.get("error"), "stopped": run.stopped,
         })
         configs.append(run.flat_config)
     keys = sorted({k for c in configs for k in c})

@@ -24,7 +24,7 @@ PREVIOUS_CHECKPOINT = "checkpoint.previous.npz"  # the fallback if CHECKPOINT is
 LOG = "coevolve.log"
 LOCK = ".lock"
 TRACKING = "mlflow.json"  # with logger=mlflow: the MLflow run this run continues
-JOBS = ".jobs"  # in a sweep directory: one record per job of the latest sweep command
+JOBS = ".jobs"  # in a sweep directory: .jobs/<command>/<job number>.json, per sweep command
 SWEEP_RECORD = "multirun.yaml"  # in a sweep directory: Hydra's record of the latest command
 DEFAULT_SUBDIR = "${robot.name}/${condition.name}/seed_${seed}"
 

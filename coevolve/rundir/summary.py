@@ -19,6 +19,7 @@ from coevolve.rundir.readers import read_config, read_final, read_provenance, re
 from coevolve.rundir.tables import read_generations
 
 FINISHED, FAILED, UNFINISHED = "finished", "failed", "unfinished"
+INTERRUPTED = "interrupted"  # recorded by a run a stop signal ended
 T = TypeVar("T")
 
 
@@ -62,8 +63,26 @@ class RunSummary:
     # --------------------------------------------------------------------------- its state
     @property
     def recorded(self) -> str | None:
-        """The status provenance.json records: running, finished, failed (None: no record)."""
+        """The status provenance.json records: running, finished, failed, interrupted (None: no
+        record)."""
         return self.provenance.get("status")
+
+    @property
+    def interruption(self) -> dict[str, Any] | None:
+        """The stop signal that ended the run last, as recorded (signal, steps_done, requeued,
+        ...), while the run is interrupted (None otherwise: a SIGKILL records nothing)."""
+        stops = self.provenance.get("interruptions") or []
+        return stops[-1] if self.recorded == INTERRUPTED and stops else None
+
+    @property
+    def stopped(self) -> str | None:
+        """The interruption in words: 'SIGTERM at 1,234 steps' (', requeued' when the job
+        system put the job back in its queue)."""
+        last = self.interruption
+        if last is None:
+            return None
+        requeued = ", requeued" if last.get("requeued") else ""
+        return f"{last.get('signal')} at {last.get('steps_done') or 0:,} steps{requeued}"
 
     @property
     def state(self) -> str:
@@ -219,5 +238,5 @@ def run_summary(run_dir: str | Path) -> RunSummary:
         disagreements=tuple(identity_disagreements(path, saved, prov)))
 
 
-__all__ = ["FAILED", "FINISHED", "UNFINISHED", "RunSummary", "flatten",
+__all__ = ["FAILED", "FINISHED", "INTERRUPTED", "UNFINISHED", "RunSummary", "flatten",
            "identity_disagreements", "is_finished", "reading", "run_summary", "versions_warning"]
