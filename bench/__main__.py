@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -19,6 +21,10 @@ def main() -> None:
     numerics.ensure_pinned()  # measure what runs compute with
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke check)")
+    parser.add_argument("--long", action="store_true",
+                        default=os.environ.get("COEVOLVE_BENCH_LONG", "0") == "1",
+                        help="also the figures that take minutes: memory over 100,000 rebuilds, "
+                        "walker runs to 1e6 steps on 2 workers (COEVOLVE_BENCH_LONG=1 too)")
     parser.add_argument("--only", nargs="*", choices=SECTIONS, help="run only these sections")
     parser.add_argument("--out", default="bench.json", type=Path)
     args = parser.parse_args()
@@ -32,7 +38,8 @@ def main() -> None:
             print(f"[{name}] not present, skipped")
             continue
         print(f"== {name}")
-        figures.update(module.run(quick=args.quick))
+        long = {"long": args.long} if "long" in inspect.signature(module.run).parameters else {}
+        figures.update(module.run(quick=args.quick, **long))
     args.out.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
     print(f"wrote {args.out}")
 

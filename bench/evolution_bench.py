@@ -20,8 +20,9 @@ processes put on the shared cores falls on both alike:
 * ``episode_slowdown_2workers``: seconds of simulation per episode (as the workers time them)
   with 2 workers ÷ with 1: what a second busy core costs each episode on this (shared) machine.
   ``workers2_speedup`` = 2 / (``generation_overhead_ratio`` × this), up to the ES's share.
-* ``walker_1e6_steps_per_s_2workers``: a walker co-evolving run to 1e6 steps on 2 workers (minutes;
-  not with ``quick``, and skipped when ``COEVOLVE_BENCH_LONG=0``).
+* ``walker_1e6_steps_per_s_2workers``: a walker co-evolving run to 1e6 steps on 2 workers, and
+  ``walker_1e6_steps_per_s_2workers_python`` the same run on the Python loop (what it was before
+  issue 18): minutes each, so only with ``--long``.
 """
 
 from __future__ import annotations
@@ -117,8 +118,9 @@ def _alternating(repeats: int, pairs: int) -> tuple[dict[int, dict[str, list[flo
     return runs, speedups
 
 
-def _walker_1e6(workers: int = 2, steps: int = 1_000_000) -> dict[str, float]:
-    s = settings_for("walker", "coevolving", workers, steps, final_episodes=10)
+def _walker_1e6(loop: str, workers: int = 2, steps: int = 1_000_000) -> dict[str, float]:
+    s = settings_for("walker", "coevolving", workers, steps, (f"world.loop={loop}",),
+                     final_episodes=10)
     t, rows, wall = evolve(s)
     done = int(rows[-1]["steps"])
     gen_wall = sum(t.generations)
@@ -139,8 +141,8 @@ def _med(xs: list[float]) -> float:
     return statistics.median(xs)
 
 
-def run(quick: bool = False) -> dict[str, float]:
-    """Time generations with 1 and 2 workers (and, unless quick, a walker run to 1e6 steps)."""
+def run(quick: bool = False, long: bool = False) -> dict[str, float]:
+    """Time generations with 1 and 2 workers (and, with `long`, walker runs to 1e6 steps)."""
     load_before = os.getloadavg()[0]
     gens = 2 if quick else 3
     pairs = 5 if quick else 20  # quick: 14 episodes a generation instead of 44
@@ -185,24 +187,24 @@ def run(quick: bool = False) -> dict[str, float]:
     print(f"  es_overhead_fraction       {results['es_overhead_fraction']:.4f}  (target < 0.02)")
     print(f"  generation_overhead_ratio  {results['generation_overhead_ratio']:.3f}  "
           "(target <= 1.1)")
-    long = os.environ.get("COEVOLVE_BENCH_LONG", "1") != "0"
     if quick or not long:
-        print("  walker to 1e6 steps: skipped (" + ("--quick" if quick else
-                                                   "COEVOLVE_BENCH_LONG=0") + ")")
+        print("  walker to 1e6 steps: skipped (" + ("--quick" if quick else "without --long") + ")")
         return results
-    w = _walker_1e6()
-    results |= {
-        "walker_1e6_steps_per_s_2workers": w["steps_per_s"],
-        "walker_1e6_generation_steps_per_s_2workers": w["steps_per_s_generations"],
-        "walker_1e6_es_overhead_fraction": w["es_fraction"],
-        "walker_1e6_generation_overhead_ratio": w["overhead"],
-        "walker_1e6_wall_s": w["wall"],
-    }
-    print(f"walker co-evolving to 1e6 steps, 2 workers: {w['steps_per_s']:.0f} steps/s over the "
-          f"whole run ({w['wall']:.0f} s, {w['generations']:.0f} generations, "
-          f"{w['episode_steps_mean']:.0f} steps an episode); generations alone "
-          f"{w['steps_per_s_generations']:.0f} steps/s; median ES share "
-          f"{w['es_fraction']:.2%}, wall/(sim/workers) {w['overhead']:.3f}")
+    for loop in ("python", "compiled"):
+        w = _walker_1e6(loop)
+        tail = "" if loop == "compiled" else f"_{loop}"
+        results |= {
+            f"walker_1e6_steps_per_s_2workers{tail}": w["steps_per_s"],
+            f"walker_1e6_generation_steps_per_s_2workers{tail}": w["steps_per_s_generations"],
+            f"walker_1e6_es_overhead_fraction{tail}": w["es_fraction"],
+            f"walker_1e6_generation_overhead_ratio{tail}": w["overhead"],
+            f"walker_1e6_wall_s{tail}": w["wall"],
+        }
+        print(f"walker co-evolving to 1e6 steps, 2 workers, {loop} loop: {w['steps_per_s']:.0f} "
+              f"steps/s over the whole run ({w['wall']:.0f} s, {w['generations']:.0f} "
+              f"generations, {w['episode_steps_mean']:.0f} steps an episode); generations alone "
+              f"{w['steps_per_s_generations']:.0f} steps/s; median ES share "
+              f"{w['es_fraction']:.2%}, wall/(sim/workers) {w['overhead']:.3f}")
     return results
 
 

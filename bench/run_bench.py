@@ -3,14 +3,15 @@
 A run early in evolution (and all of a reduced-scale study) has episodes of ~20–100 steps, so what
 each episode pays once (a fresh world, the ground, the body's MJCF, finding its joints, the joint
 perturbation, the policy's set-up, the messages to and from a worker) weighs as much as the
-physics. Figures (medians over 5 repeats):
+physics. Figures (medians over 3 repeats):
 
 * ``run_efficiency_<robot>_<condition>``: env steps/s of a real run (`Evolution` writing a run
   directory, 1 worker, seed 0, generations after the first two and before the last, i.e. at a
   steady generation rate) ÷ the bare-loop steps/s of the same robot (world_bench's bare loop:
   torque call and `stepSimulation` only), run for 1,000 steps after each generation, so that a
   slow phase of the shared machine falls on both alike. ``run_efficiency_<robot>`` is the lower
-  condition.
+  condition. Each run is made with the compiled loop (the default; these names) and with the
+  Python loop (``…_python``: what every run did before issue 18), alternately.
   Seconds are CPU seconds of this process (a 1-worker run is one single-threaded process), so
   colleagues' jobs on the shared cores do not count; on a quiet machine they are wall seconds.
   Walker runs as a researcher runs it (20 pairs); chain7 with 5 pairs (its 1000-step episodes make
@@ -37,7 +38,8 @@ from coevolve.evolution import evaluation
 from coevolve.evolution.engine import Evolution, EvolutionSettings, evaluator_spec
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator
 from coevolve.evolution.genome import Genome
-from coevolve.world import Simulator
+from coevolve.world import Simulator, WorldSettings
+from coevolve.world.compiled import LOOPS
 
 ROBOTS = ("walker", "chain7")
 CONDITIONS = ("fixed", "coevolving")
@@ -58,9 +60,11 @@ PARTS = ("reset_world", "add_plane", "remove_body", "restart", "plan", "load", "
          "policy", "transfer")
 
 
-def _settings(robot: str, condition: str, quick: bool = False) -> EvolutionSettings:
+def _settings(robot: str, condition: str, quick: bool = False,
+              loop: str = "compiled") -> EvolutionSettings:
     steps, extra = (QUICK_RUNS if quick else RUNS)[robot]
-    return settings_for(robot, condition, 1, steps, ("seed=0", *extra), final_episodes=1)
+    return settings_for(robot, condition, 1, steps, ("seed=0", f"world.loop={loop}", *extra),
+                        final_episodes=1)
 
 
 def efficiency(settings: EvolutionSettings) -> tuple[float, float]:
@@ -69,7 +73,7 @@ def efficiency(settings: EvolutionSettings) -> tuple[float, float]:
     the same phases of the machine. Steady: not the first WARMUP generations, not the last."""
     seconds: list[float] = []
     bare: list[tuple[int, float]] = []
-    sim = Simulator(settings.robot, camera=False)
+    sim = Simulator(settings.robot, WorldSettings(), camera=False)
     rng = np.random.default_rng(0)
 
     def interleave(evo: Evolution) -> None:
@@ -79,8 +83,8 @@ def efficiency(settings: EvolutionSettings) -> tuple[float, float]:
             t0 = CLOCK()
             out = inner(*args)
             seconds.append(CLOCK() - t0)
-            steps, _, t_bare = loop_seconds(sim, BARE_SLICE, rng, len(seconds))
-            bare.append((steps, t_bare))
+            steps, t = loop_seconds({sim.loop: sim}, BARE_SLICE, rng, len(seconds))
+            bare.append((steps, t["bare"]))
             return out
 
         evo._generation = timed  # type: ignore[method-assign]
@@ -163,34 +167,37 @@ def episode_parts(robot: str, condition: str, episodes: int) -> dict[str, float]
 
 # ------------------------------------------------------------------------------------- run
 def run(quick: bool = False) -> dict[str, float]:
-    """Real-run efficiency of walker and chain7 (fixed, co-evolving) and the per-episode split."""
-    repeats = 1 if quick else 5
-    ratios: dict[tuple[str, str], list[float]] = {}
-    rates: dict[tuple[str, str], list[float]] = {}
+    """Real-run efficiency of walker and chain7 (fixed, co-evolving; both loops) and the
+    per-episode split."""
+    repeats = 1 if quick else 3
+    ratios: dict[tuple[str, str, str], list[float]] = {}
+    rates: dict[tuple[str, str, str], list[float]] = {}
     bares: dict[str, list[float]] = {}
     for _ in range(repeats):
         for robot in ROBOTS:
             for condition in CONDITIONS:
-                rate, bare = efficiency(_settings(robot, condition, quick))
-                bares.setdefault(robot, []).append(bare)
-                rates.setdefault((robot, condition), []).append(rate)
-                ratios.setdefault((robot, condition), []).append(rate / bare)
+                for loop in LOOPS:
+                    rate, bare = efficiency(_settings(robot, condition, quick, loop))
+                    key = (robot, condition, loop)
+                    bares.setdefault(robot, []).append(bare)
+                    rates.setdefault(key, []).append(rate)
+                    ratios.setdefault(key, []).append(rate / bare)
     figures: dict[str, float] = {}
     print(f"real runs, 1 worker, {repeats} repeats (medians): env steps/s ÷ bare-loop steps/s")
     for robot in ROBOTS:
         figures[f"run_bare_steps_per_s_{robot}"] = round(statistics.median(bares[robot]), 1)
-        for condition in CONDITIONS:
-            key = (robot, condition)
-            figures[f"run_steps_per_s_{robot}_{condition}"] = round(
-                statistics.median(rates[key]), 1)
-            figures[f"run_efficiency_{robot}_{condition}"] = round(
-                statistics.median(ratios[key]), 4)
-            print(f"  {robot:7} {condition:11} {statistics.median(rates[key]):7.0f} steps/s  "
-                  f"bare {statistics.median(bares[robot]):7.0f}  efficiency "
-                  f"{statistics.median(ratios[key]):.3f}  "
-                  f"({', '.join(f'{x:.3f}' for x in ratios[key])})")
-        figures[f"run_efficiency_{robot}"] = min(
-            figures[f"run_efficiency_{robot}_{c}"] for c in CONDITIONS)
+        for loop in LOOPS:
+            tail = "" if loop == "compiled" else f"_{loop}"
+            for condition in CONDITIONS:
+                key = (robot, condition, loop)
+                rate, ratio = statistics.median(rates[key]), statistics.median(ratios[key])
+                figures[f"run_steps_per_s_{robot}_{condition}{tail}"] = round(rate, 1)
+                figures[f"run_efficiency_{robot}_{condition}{tail}"] = round(ratio, 4)
+                print(f"  {robot:7} {condition:11} {loop:8} {rate:7.0f} steps/s  bare "
+                      f"{statistics.median(bares[robot]):7.0f}  efficiency {ratio:.3f}  "
+                      f"({', '.join(f'{x:.3f}' for x in ratios[key])})")
+            figures[f"run_efficiency_{robot}{tail}"] = min(
+                figures[f"run_efficiency_{robot}_{c}{tail}"] for c in CONDITIONS)
     print("per-episode overhead, ms (share of the parts' sum); transfer is paid with >= 2 "
           "workers")
     for robot in ROBOTS:

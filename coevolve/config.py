@@ -48,6 +48,11 @@ class Energy(Enum):
     output = "output"
 
 
+class Loop(Enum):
+    compiled = "compiled"  # Bullet's C API from compiled code (coevolve/world/_bullet.c)
+    python = "python"  # the reference loop; the same results
+
+
 class Tracker(Enum):
     none = "none"  # no tracking: the run directory is the whole record
     mlflow = "mlflow"
@@ -123,7 +128,8 @@ class BodyConfig:
     squash: Squash = Squash.tanh  # the paper; clip is what the released code does
 
 
-WorldConfig = _twin(WorldSettings, "WorldConfig", energy_from=(Energy, Energy.torque))
+WorldConfig = _twin(WorldSettings, "WorldConfig", energy_from=(Energy, Energy.torque),
+                    loop=(Loop, Loop(WorldSettings.loop)))
 
 
 @dataclass
@@ -162,7 +168,7 @@ INFINITE_OK = ("run.checkpoint_seconds",)
 
 # keys that change how fast a run goes or where it is also logged, never what it computes: a run
 # may resume with others (`logger` itself too: runs made before it existed have none)
-NON_RESULT_KEYS = ("evaluation.workers", "run.checkpoint_seconds", "logger",
+NON_RESULT_KEYS = ("evaluation.workers", "world.loop", "run.checkpoint_seconds", "logger",
                    *(f"logger.{f.name}" for f in dataclasses.fields(LoggerConfig)))
 
 

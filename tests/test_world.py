@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pybullet as pb
 import pytest
 
 from coevolve.body import ROBOTS, make_body
-from coevolve.world import SimulationError, Simulator, WorldSettings, episode
+from coevolve.world import SimulationError, Simulator, Task, WorldSettings, compiled, episode
 from coevolve.world.episode import motor_torques
 
 SIZES = {"walker": (22, 6), "cheetah": (26, 6), "chain7": (27, 6), "chain13": (45, 12)}
@@ -229,14 +232,18 @@ def test_walker_feet_share_the_same_power(sims):
     assert sims["walker"].task.motor_coefs == (100.0, 100.0, 30.0, 100.0, 100.0, 30.0)
 
 
+@pytest.mark.parametrize("loop", compiled.LOOPS)
 @pytest.mark.parametrize("action, what", [
     (np.array([0, 0, np.nan, 0, 0, 0]), "nan"),
     (np.array([0, np.inf, 0, 0, 0, 0]), "inf"),
+    ([0.0, 1e308, 1e308, 0.0, 0.0, 0.0], "1e"),  # finite values, an infinite sum
     (np.zeros(5), "expected 6 finite values"),
+    (np.zeros((1, 6)), "expected 6 finite values"),
 ])
-def test_bad_actions_stop_with_one_clear_error(action, what, sims):
-    with pytest.raises(SimulationError, match=f"walker: controller returned .*{what}"):
-        sims["walker"].episode(np.zeros(14), lambda _o: action, seed=0)
+def test_bad_actions_stop_with_one_clear_error(action, what, loop):
+    with Simulator("walker", WorldSettings(loop=loop)) as sim, \
+            pytest.raises(SimulationError, match=f"walker: controller returned .*{what}"):
+        sim.episode(np.zeros(14), lambda _o: action, seed=0)
 
 
 def test_bad_settings_are_named():
@@ -250,3 +257,143 @@ def test_termination_height_grows_with_the_walker():
     tall[:3] = 5.0
     assert body.plan(tall).height_offset == pytest.approx(0.2 * math.tanh(5.0))
     assert body.plan(body.zeros()).height_offset == 0.0
+
+
+# ------------------------------------------------------------------ the two loops, side by side
+needs_compiled = pytest.mark.skipif(
+    isinstance(compiled.extension(), str), reason=str(compiled.extension()))
+
+
+def _loops(robot: str, settings: WorldSettings | None = None) -> dict[str, Simulator]:
+    settings = settings or WorldSettings()
+    return {loop: Simulator(robot, dataclasses.replace(settings, loop=loop), camera=False)
+            for loop in compiled.LOOPS}
+
+
+@needs_compiled
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_the_compiled_loop_computes_the_python_loops_episodes_bit_for_bit(robot):
+    """Every observation, return and length of a sequence of episodes (bodies that change,
+    repeat and come back; brains from calm to wild; one stopped by an error) is the same on both
+    loops, to the last bit: the compiled loop is the Python loop, faster."""
+    sims = _loops(robot)
+    try:
+        assert sims["compiled"].loop == "compiled"
+        python, fast = _sequence(sims["python"]), _sequence(sims["compiled"])
+    finally:
+        for sim in sims.values():
+            sim.close()
+    for k, ((ret, steps, obs), (ret2, steps2, obs2)) in enumerate(zip(python, fast,
+                                                                        strict=True)):
+        assert (ret2, steps2) == (ret, steps), f"episode {k}"
+        assert obs2.tobytes() == obs.tobytes(), f"episode {k}"
+
+
+@needs_compiled
+@pytest.mark.parametrize(("robot", "settings"), [
+    ("chain7", WorldSettings(energy_from="output", null_torque=False, max_steps=300)),
+    ("walker", WorldSettings(scale_termination_height=False, joint_speed_limit=0.5)),
+    ("cheetah", WorldSettings(speed_penalty=5.0, max_steps=60)),
+])
+def test_both_loops_follow_every_world_setting_alike(robot, settings):
+    sims = _loops(robot, settings)
+    try:
+        genes = np.random.default_rng(3).normal(0, 0.7, sims["python"].body.n_genes)
+        runs = {loop: [sim.episode(genes, random_linear(sim, k, 2.0), seed=k, record=True)
+                       for k in range(3)] for loop, sim in sims.items()}
+    finally:
+        for sim in sims.values():
+            sim.close()
+    for a, b in zip(runs["python"], runs["compiled"], strict=True):
+        assert (a.ret, a.steps) == (b.ret, b.steps)
+        assert np.array(a.trajectory).tobytes() == np.array(b.trajectory).tobytes()
+
+
+@needs_compiled
+def test_actions_of_any_numeric_kind_are_read_as_the_python_loop_reads_them():
+    sims = _loops("walker")
+    kinds = (lambda a: a.astype(np.float32), lambda a: [float(x) for x in a],
+             lambda a: np.repeat(a, 2)[::2])  # float32, a list, a strided view
+    try:
+        for kind in kinds:
+            runs = {loop: sim.episode(np.zeros(14), lambda o, k=kind: k(np.tanh(o[:6])), seed=1,
+                                      record=True) for loop, sim in sims.items()}
+            assert runs["python"].ret == runs["compiled"].ret
+            assert runs["python"].steps == runs["compiled"].steps
+    finally:
+        for sim in sims.values():
+            sim.close()
+
+
+@needs_compiled
+def test_the_compiled_loop_drives_the_client_pybullet_opened():
+    from coevolve.world import _bullet  # type: ignore[attr-defined]
+
+    with Simulator("cheetah") as sim, Simulator("chain13") as other:
+        for s in (sim, other):
+            robot, _ = s.build(s.body.zeros())
+            assert _bullet.num_joints(s.client, robot.uid) == pb.getNumJoints(
+                robot.uid, physicsClientId=s.client)
+    with pytest.raises(RuntimeError, match="client 1023 is not connected"):
+        _bullet.num_joints(1023, 0)
+
+
+def test_without_the_compiled_loop_episodes_run_the_python_loop_saying_so_once(sims):
+    """A machine with no C compiler at install has no _bullet: the same episodes, the Python
+    loop, and one log line that says why."""
+    code = ("import sys; sys.modules['coevolve.world._bullet'] = None  # as if never built\n"
+            "import logging; logging.basicConfig()\n"
+            "import numpy as np\n"
+            "from coevolve.world import Simulator\n"
+            "for _ in range(2):\n"
+            "    with Simulator('walker') as sim:\n"
+            "        r = sim.episode(sim.body.zeros(), lambda o: np.zeros(6), seed=0)\n"
+            "        print(sim.loop, r.steps, r.ret.hex())\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    here = sims["walker"].episode(np.zeros(14), zero(6), seed=0)
+    assert done.stdout.split() == ["python", str(here.steps), here.ret.hex()] * 2
+    assert done.stderr.count("episodes run the Python loop") == 1
+    assert "not built" in done.stderr and "make install" in done.stderr
+
+
+def test_the_python_loop_is_one_setting_away():
+    with Simulator("walker", WorldSettings(loop="python")) as sim:
+        assert sim.loop == "python"
+    with pytest.raises(ValueError, match="world.loop is 'fast'; allowed: compiled, python"):
+        WorldSettings(loop="fast")
+
+
+@dataclasses.dataclass(frozen=True)
+class _SpringyTask(Task):
+    """A plugin's task with a rule of its own, which only its own code would know."""
+
+    spring: float = 0.0
+
+
+@needs_compiled
+def test_a_task_with_rules_the_compiled_loop_lacks_runs_the_python_loop_saying_so(caplog):
+    compiled.say.cache_clear()
+    task = _SpringyTask(**{f.name: getattr(episode.TASKS["walker"], f.name)
+                           for f in dataclasses.fields(Task)}, spring=1.0)
+    with caplog.at_level("WARNING", logger=compiled.__name__):
+        for _ in range(2):
+            with Simulator("walker", WorldSettings(loop="compiled"), task=task) as sim:
+                assert sim.loop == "python"
+    said = [r.getMessage() for r in caplog.records if r.name == compiled.__name__]
+    assert len(said) == 1 and "spring" in said[0] and "Python loop" in said[0]
+
+
+def test_a_build_older_than_its_source_is_not_used(monkeypatch, tmp_path):
+    if isinstance(compiled.extension(), str) and "not built" in compiled.extension():
+        pytest.skip(str(compiled.extension()))
+    newer = tmp_path / "_bullet.c"
+    newer.write_text(compiled.SOURCE.read_text() + "/* changed */\n")
+    monkeypatch.setattr(compiled, "SOURCE", newer)
+    compiled.extension.cache_clear()
+    try:
+        assert "built from another version of _bullet.c" in compiled.extension()
+    finally:
+        monkeypatch.undo()
+        compiled.extension.cache_clear()

@@ -11,8 +11,12 @@ is built from scratch, and memory stays flat. When an episode has the genes of t
 the world (every episode of a fixed or pre-evolved run, the post-evaluations), that body is not
 loaded again but restarted, again bit for bit as a body just loaded.
 
-The step loop makes five pybullet calls (torques, step, joint states, link states, contacts) and
-keeps the rest in plain floats and small numpy arrays, because it runs ~1e8 times per run.
+The step loop runs ~1e8 times per run, in one of two forms that compute the same bits
+(`world.loop`; tests/test_world.py compares them observation by observation). The Python loop,
+the reference, makes five pybullet calls a step (torques, step, link states, joint states,
+contacts) and keeps the rest in plain floats. The compiled loop (`_bullet.c`, where it was built)
+does the same work in one call a step through Bullet's C API on this Simulator's client, without
+a Python object per link or joint; the controller (the brain's numpy) runs between its calls.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import numpy as np
 import pybullet as pb
 
 from coevolve.body import Body, BodyPlan, make_body
+from coevolve.world import compiled
 from coevolve.world.settings import WorldSettings
 from coevolve.world.tasks import TASKS, Task
 
@@ -83,6 +88,20 @@ class _Layout:
     fall: frozenset[int]
     moving: list[int]
     lift: int  # the root's vertical slide
+
+
+@dataclass(frozen=True)
+class _Rules:
+    """What one episode's loop reads besides the settings and the task, worked out once."""
+
+    min_height: float  # -inf: no height test
+    max_pitch: float  # inf: no pitch test
+    scale: list[float]  # N·m per unit action, per actuated joint
+    mid: list[float]
+    inv_half: list[float]
+    elements: list[int]  # links whose speed is penalised (the chains' elements), else none
+    steps_cap: int
+    energy_from_output: bool
 
 
 @dataclass(frozen=True)
@@ -165,6 +184,11 @@ class Simulator:
         self._built: _Built | None = None  # the body in the world; None: make the world afresh
         self._uses = 0  # bodies loaded since the world was made
         self._layout: _Layout | None = None  # read from the first body loaded
+        # the loop episodes run: the setting's, or the Python loop where the compiled one cannot
+        reason = None if self.settings.loop == "python" else compiled.unavailable(self.task)
+        if reason is not None:
+            compiled.say(reason)
+        self.loop = "python" if reason is not None else self.settings.loop
 
     @property
     def n_obs(self) -> int:
@@ -341,31 +365,105 @@ class Simulator:
         """Step the started episode until it ends; the return is the sum of per-step rewards.
 
         `on_step(n)` (e.g. a renderer) is called with 0 before the first step and with n after
-        the n-th `stepSimulation`; without it the loop is untouched.
+        the n-th `stepSimulation`; it runs the Python loop (without it, the compiled loop runs
+        where this Simulator has it: `loop`).
         """
-        r, plan = start.robot, start.plan
+        rules = self._rules(start, max_steps)
+        if self.loop == "compiled" and on_step is None:
+            return self._run_compiled(start.robot, rules, controller, record)
+        return self._run_python(start.robot, rules, controller, record, on_step)
+
+    def _rules(self, start: Start, max_steps: int | None) -> _Rules:
+        s, task, r = self.settings, self.task, start.robot
+        offset = start.plan.height_offset if s.scale_termination_height else 0.0
+        return _Rules(
+            min_height=-math.inf if task.min_height is None else task.min_height + offset,
+            max_pitch=math.inf if task.max_pitch is None else task.max_pitch,
+            scale=[float(x) for x in self.torque_scale],
+            # a locked joint (zero-width range) cannot move: it reads 0, never inf or NaN
+            mid=[float(x) for x in r.mid], inv_half=[float(x) for x in r.inv_half_range],
+            elements=r.contact if task.body_speed_penalty else [],
+            steps_cap=s.max_steps if max_steps is None else min(max_steps, s.max_steps),
+            energy_from_output=s.energy_from == "output")
+
+    def _bad_action(self, action: object, steps: int) -> SimulationError:
+        return SimulationError(
+            f"{self.body.robot}: controller returned {action!r} at step {steps}; "
+            f"expected {self.n_actions} finite values")
+
+    def _not_finite(self, obs: np.ndarray, steps: int) -> SimulationError:
+        return SimulationError(
+            f"{self.body.robot}: the simulation produced a non-finite observation "
+            f"at step {steps}: {obs!r}")
+
+    def _run_compiled(self, r: _Robot, rules: _Rules, controller: Controller,
+                      record: bool) -> EpisodeResult:
+        """The loop of `_run_python`, its steps done by compiled code (`_bullet.c`) on this
+        client: one call a step besides the controller's, no Python object per link or joint."""
+        s, task, ext = self.settings, self.task, compiled.extension()
+        assert not isinstance(ext, str), ext
+        episode = ext.Episode(
+            client=self.client, body=r.uid, plane=r.plane, active=r.active,
+            n_links=len(r.links), torso=r.torso, contact=r.contact, fall=sorted(r.fall),
+            elements=bool(rules.elements), mid=rules.mid, inv_half=rules.inv_half,
+            scale=rules.scale, null_torque=s.null_torque,
+            energy_from_output=rules.energy_from_output, min_height=rules.min_height,
+            max_pitch=rules.max_pitch, dt=s.timestep, target=s.target_x,
+            speed_limit=s.joint_speed_limit, speed_coef=s.speed_penalty,
+            body_limit=s.body_speed_limit, limit_penalty=task.limit_penalty,
+            floor_penalty=task.floor_penalty, energy_coef=task.energy_coef,
+            steps_cap=rules.steps_cap, hypot=math.hypot)
+        step, empty, n_obs, go_on = episode.step, np.empty, self.n_obs, ext.GO_ON
+        obs = empty(n_obs)
+        trajectory: list[np.ndarray] = []
+        try:
+            episode.start(obs)
+            while True:
+                if record:
+                    trajectory.append(obs.copy())
+                action = controller(obs)
+                after = empty(n_obs)
+                code = step(action, after)
+                if code == ext.NOT_FLOAT64:  # e.g. a list, or float32: as the Python loop reads it
+                    code = step(np.ascontiguousarray(action, dtype=np.float64), after)
+                if code == go_on:
+                    obs = after
+                    continue
+                if code in (ext.BAD_ACTION, ext.NOT_FLOAT64):
+                    raise self._bad_action(action, episode.steps)
+                if code == ext.NOT_FINITE:
+                    raise self._not_finite(after, episode.steps)
+                obs = after
+                break
+        except RuntimeError as err:  # a Bullet command that failed
+            raise SimulationError(f"{self.body.robot}: pybullet: {err}") from err
+        total = episode.total
+        if not math.isfinite(total):
+            raise SimulationError(f"{self.body.robot}: the episode return is {total}")
+        if record:
+            trajectory.append(obs.copy())
+        return EpisodeResult(total, episode.steps, trajectory)
+
+    def _run_python(self, r: _Robot, rules: _Rules, controller: Controller, record: bool,
+                    on_step: Callable[[int], None] | None) -> EpisodeResult:
+        """The reference loop: five pybullet calls a step, the rest in plain floats."""
         c, s, task = self.client, self.settings, self.task
         uid, active, links = r.uid, r.active, r.links
 
         n_act = len(active)
-        offset = plan.height_offset if s.scale_termination_height else 0.0
-        min_height = -math.inf if task.min_height is None else task.min_height + offset
-        max_pitch = math.inf if task.max_pitch is None else task.max_pitch
-        scale = [float(x) for x in self.torque_scale]
+        min_height, max_pitch, scale = rules.min_height, rules.max_pitch, rules.scale
         dt, target = s.timestep, s.target_x
         speed_limit, speed_coef = s.joint_speed_limit, s.speed_penalty
         body_limit = s.body_speed_limit
         contact_links = r.contact
         fall = r.fall
-        elements = contact_links if task.body_speed_penalty else []
+        elements = rules.elements
         limit_penalty, floor_penalty, energy_coef = (
             task.limit_penalty, task.floor_penalty, task.energy_coef)
-        energy_from_output = s.energy_from == "output"
+        energy_from_output = rules.energy_from_output
         null_torque = s.null_torque
-        # a locked joint (zero-width range) cannot move: it reads 0, never inf or NaN
-        mid = [float(x) for x in r.mid]
-        inv_half = [float(x) for x in r.inv_half_range]
-        steps_cap = s.max_steps if max_steps is None else min(max_steps, s.max_steps)
+        mid, inv_half = rules.mid, rules.inv_half
+        steps_cap = rules.steps_cap
         torso_i, n_links = r.torso, len(links)
         get_links, get_joints = pb.getLinkStates, pb.getJointStates
         set_torques, torque_mode = pb.setJointMotorControlArray, pb.TORQUE_CONTROL
@@ -424,9 +522,7 @@ class Simulator:
 
             if not first:
                 if not math.isfinite(sum(values)):
-                    raise SimulationError(
-                        f"{self.body.robot}: the simulation produced a non-finite observation "
-                        f"at step {steps}: {obs!r}")
+                    raise self._not_finite(obs, steps)
                 # the fall test sees the previous step's contacts, as in the reference
                 alive = not (z < min_height or abs(pitch) > max_pitch
                              or (fall and not fall.isdisjoint(touching)))
@@ -460,9 +556,7 @@ class Simulator:
             action = controller(obs)
             out = action.tolist() if isinstance(action, np.ndarray) else list(action)
             if len(out) != n_act or not math.isfinite(sum(out)):
-                raise SimulationError(
-                    f"{self.body.robot}: controller returned {action!r} at step {steps}; "
-                    f"expected {n_act} finite values")
+                raise self._bad_action(action, steps)
             torque = motor_torques(out, scale, joint_pos, null_torque)
             if elements:
                 effort = ([abs(a) * k for a, k in zip(out, scale, strict=True)]

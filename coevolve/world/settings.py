@@ -25,11 +25,16 @@ class WorldSettings:
     null_torque: bool = True  # torques pushing a joint further into a reached limit are ignored
     scale_termination_height: bool = True  # a taller body must stay proportionally higher
     energy_from: str = "torque"  # chains: "torque" (applied, clipped) or "output" (raw net output)
+    # how the steps run, not what they compute: "compiled" (Bullet's C API from compiled code,
+    # where built) or "python" (the reference loop); both give the same bits
+    loop: str = "compiled"
 
     def __post_init__(self) -> None:
         if self.energy_from not in ("torque", "output"):
             raise ValueError(
                 f"world.energy_from is {self.energy_from!r}; allowed: torque, output"
             )
+        if self.loop not in ("compiled", "python"):
+            raise ValueError(f"world.loop is {self.loop!r}; allowed: compiled, python")
         if self.max_steps < 1:
             raise ValueError(f"world.max_steps is {self.max_steps}; it must be >= 1")
