@@ -144,7 +144,7 @@ def _med(xs: list[float]) -> float:
 def run(quick: bool = False, long: bool = False) -> dict[str, float]:
     """Time generations with 1 and 2 workers (and, with `long`, walker runs to 1e6 steps)."""
     load_before = os.getloadavg()[0]
-    gens = 2 if quick else 3
+    gens = 2  # repeats of the alternating pair of generations
     pairs = 5 if quick else 20  # quick: 14 episodes a generation instead of 44
     runs, speedups = _alternating(gens, pairs)
     one, two = runs[1], runs[2]

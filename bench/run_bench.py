@@ -3,7 +3,7 @@
 A run early in evolution (and all of a reduced-scale study) has episodes of ~20–100 steps, so what
 each episode pays once (a fresh world, the ground, the body's MJCF, finding its joints, the joint
 perturbation, the policy's set-up, the messages to and from a worker) weighs as much as the
-physics. Figures (medians over 3 repeats):
+physics. Figures (medians over 3 walker and 2 chain7 repeats):
 
 * ``run_efficiency_<robot>_<condition>``: env steps/s of a real run (`Evolution` writing a run
   directory, 1 worker, seed 0, generations after the first two and before the last, i.e. at a
@@ -16,6 +16,10 @@ physics. Figures (medians over 3 repeats):
   colleagues' jobs on the shared cores do not count; on a quiet machine they are wall seconds.
   Walker runs as a researcher runs it (20 pairs); chain7 with 5 pairs (its 1000-step episodes make
   a 20-pair generation take ~15 s, and the pairs change no per-step or per-episode cost).
+* ``physics_cost_ratio_<robot>_<condition>``: CPU seconds per step of the physics of real
+  episodes (each episode's own torques replayed in the bare loop from its start) ÷ those of the
+  bare loop of random torques, alternately. A run spends at least that on physics, so its
+  efficiency cannot pass 1 / this ratio, whatever the rest costs.
 * ``episode_overhead_ms_<part>_<robot>_<condition>`` and ``episode_overhead_share_<part>_…``: the
   per-episode cost of each part of the start of an episode, timed inside real episodes as a
   worker runs them (the Simulator's build steps and the policy set-up, wrapped with a clock), and
@@ -33,25 +37,27 @@ from typing import Any
 import numpy as np
 
 from bench.evolution_bench import evolve, settings_for
-from bench.world_bench import CLOCK, loop_seconds
+from bench.world_bench import CLOCK, bare_seconds, loop_seconds
 from coevolve.evolution import evaluation
 from coevolve.evolution.engine import Evolution, EvolutionSettings, evaluator_spec
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator
 from coevolve.evolution.genome import Genome
 from coevolve.world import Simulator, WorldSettings
 from coevolve.world.compiled import LOOPS
+from coevolve.world.episode import motor_torques
 
 ROBOTS = ("walker", "chain7")
 CONDITIONS = ("fixed", "coevolving")
-# (budget, extra overrides) of the timed run; budgets give ~20 walker and 4 chain7 generations
+# (budget, extra overrides) of the timed run; budgets give ~14 walker and 4 chain7 generations
 RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
-    "walker": (60_000, ()),
+    "walker": (40_000, ()),
     "chain7": (42_001, ("es.pairs=5",)),
 }
 QUICK_RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
     "walker": (20_000, ()),
     "chain7": (24_001, ("es.pairs=2",)),
 }
+REPEATS = {"walker": 3, "chain7": 2}  # of each run (chain7's take 15 s each)
 WARMUP = 2  # generations left out at the start (the first also runs its own candidates)
 BARE_SLICE = 1000  # bare-loop steps after each generation
 # the parts of an episode's start, as the Simulator's build steps and the evaluator name them
@@ -165,16 +171,61 @@ def episode_parts(robot: str, condition: str, episodes: int) -> dict[str, float]
     return {part: clock.seconds[part] / episodes * 1e3 for part in PARTS}
 
 
+def _applied_torques(evaluator: Evaluator, task: EpisodeTask) -> list[list[float]]:
+    """Run `task` as a worker does; the torques its episode applied, step by step."""
+    sim = evaluator.sim
+    scale, null_torque, n = sim.torque_scale.tolist(), sim.settings.null_torque, sim.n_actions
+    inner, torques = sim.episode, []
+
+    def recording(genes: Any, controller: Any, seed: Any, **kw: Any) -> Any:
+        def control(obs: np.ndarray) -> np.ndarray:
+            action = controller(obs)  # what the loop makes of it (episode.motor_torques)
+            torques.append(motor_torques(action.tolist(), scale, obs[8:8 + 2 * n:2].tolist(),
+                                         null_torque))
+            return action
+        return inner(genes, control, seed, **kw)
+
+    sim.episode = recording  # type: ignore[method-assign]
+    try:
+        evaluator(task)
+    finally:
+        sim.episode = inner  # type: ignore[method-assign]
+    return torques
+
+
+def physics_cost_ratio(robot: str, condition: str, episodes: int) -> float:
+    """Physics CPU s per step of real episodes (their torques replayed in the bare loop) ÷
+    that of the bare loop of random torques, over `episodes` episodes and as many random
+    steps, alternately."""
+    s = _settings(robot, condition)
+    evaluator = Evaluator(evaluator_spec(s))
+    rng = np.random.default_rng(5)
+    real = random = 0.0
+    real_steps = random_steps = 0
+    try:
+        for k, task in enumerate(_tasks(s, evaluator, episodes)):
+            torques = _applied_torques(evaluator, task)
+            real += bare_seconds(evaluator.sim, torques, task.episode_seed, task.body)
+            real_steps += len(torques)
+            done, seconds = loop_seconds({"episodes": evaluator.sim}, len(torques), rng, k)
+            random += seconds["bare"]
+            random_steps += done
+    finally:
+        evaluator.close()
+    return (real / real_steps) / (random / random_steps)
+
+
 # ------------------------------------------------------------------------------------- run
 def run(quick: bool = False) -> dict[str, float]:
     """Real-run efficiency of walker and chain7 (fixed, co-evolving; both loops) and the
     per-episode split."""
-    repeats = 1 if quick else 3
     ratios: dict[tuple[str, str, str], list[float]] = {}
     rates: dict[tuple[str, str, str], list[float]] = {}
     bares: dict[str, list[float]] = {}
-    for _ in range(repeats):
+    for rep in range(max(REPEATS.values())):
         for robot in ROBOTS:
+            if rep >= (1 if quick else REPEATS[robot]):
+                continue
             for condition in CONDITIONS:
                 for loop in LOOPS:
                     rate, bare = efficiency(_settings(robot, condition, quick, loop))
@@ -183,7 +234,9 @@ def run(quick: bool = False) -> dict[str, float]:
                     rates.setdefault(key, []).append(rate)
                     ratios.setdefault(key, []).append(rate / bare)
     figures: dict[str, float] = {}
-    print(f"real runs, 1 worker, {repeats} repeats (medians): env steps/s ÷ bare-loop steps/s")
+    print("real runs, 1 worker, medians of " + ", ".join(
+        f"{1 if quick else n} ({robot})" for robot, n in REPEATS.items())
+        + " repeats: env steps/s ÷ bare-loop steps/s")
     for robot in ROBOTS:
         figures[f"run_bare_steps_per_s_{robot}"] = round(statistics.median(bares[robot]), 1)
         for loop in LOOPS:
@@ -198,6 +251,14 @@ def run(quick: bool = False) -> dict[str, float]:
                       f"({', '.join(f'{x:.3f}' for x in ratios[key])})")
             figures[f"run_efficiency_{robot}{tail}"] = min(
                 figures[f"run_efficiency_{robot}_{c}{tail}"] for c in CONDITIONS)
+    print("physics of real episodes (their torques, bare loop) ÷ of random torques, per step: "
+          "a run's efficiency is at most 1 / this")
+    for robot in ROBOTS:
+        for condition in CONDITIONS:
+            ratio = physics_cost_ratio(robot, condition, 6 if quick or robot != "walker"
+                                       else 200)
+            figures[f"physics_cost_ratio_{robot}_{condition}"] = round(ratio, 4)
+            print(f"  {robot:7} {condition:11} {ratio:.3f}  (efficiency at most {1 / ratio:.3f})")
     print("per-episode overhead, ms (share of the parts' sum); transfer is paid with >= 2 "
           "workers")
     for robot in ROBOTS:

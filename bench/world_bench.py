@@ -50,9 +50,11 @@ def simulators(robot: str) -> Iterator[dict[str, Simulator]]:
             sim.close()
 
 
-def bare_seconds(sim: Simulator, torques: list[list[float]], seed: object) -> float:
-    """CPU seconds of the bare loop: the torque call and `stepSimulation` only."""
-    start = sim.reset(sim.body.zeros(), seed)
+def bare_seconds(sim: Simulator, torques: list[list[float]], seed: object,
+                 genes: np.ndarray | None = None) -> float:
+    """CPU seconds of the bare loop (the torque call and `stepSimulation` only) applying
+    `torques` from the start of the episode `seed` of the body `genes` (default: zeros)."""
+    start = sim.reset(sim.body.zeros() if genes is None else genes, seed)
     uid, active, c = start.robot.uid, start.robot.active, sim.client
     t0 = CLOCK()
     for torque in torques:

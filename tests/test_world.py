@@ -246,6 +246,17 @@ def test_bad_actions_stop_with_one_clear_error(action, what, loop):
         sim.episode(np.zeros(14), lambda _o: action, seed=0)
 
 
+@pytest.mark.parametrize("loop", compiled.LOOPS)
+def test_a_controller_error_reaches_the_caller_as_it_is(loop):
+    def failing(_obs):
+        raise RuntimeError("the brain broke")
+
+    with Simulator("walker", WorldSettings(loop=loop)) as sim, \
+            pytest.raises(RuntimeError, match="the brain broke") as caught:
+        sim.episode(np.zeros(14), failing, seed=0)
+    assert not isinstance(caught.value, SimulationError)
+
+
 def test_bad_settings_are_named():
     with pytest.raises(ValueError, match="world.energy_from is 'joules'; allowed: torque, output"):
         WorldSettings(energy_from="joules")
@@ -334,7 +345,7 @@ def test_the_compiled_loop_drives_the_client_pybullet_opened():
             robot, _ = s.build(s.body.zeros())
             assert _bullet.num_joints(s.client, robot.uid) == pb.getNumJoints(
                 robot.uid, physicsClientId=s.client)
-    with pytest.raises(RuntimeError, match="client 1023 is not connected"):
+    with pytest.raises(_bullet.BulletError, match="client 1023 is not connected"):
         _bullet.num_joints(1023, 0)
 
 

@@ -108,7 +108,8 @@ static const char *const B3_NAMES[] = {
 };
 #define N_B3 (sizeof(B3_NAMES) / sizeof(B3_NAMES[0]))
 
-static Client *clients; /* pybullet's sPhysicsClients1, once bound */
+static Client *clients;     /* pybullet's sPhysicsClients1, once bound */
+static PyObject *BulletError; /* a Bullet command that failed */
 
 /* ------------------------------------------------------------------------------- binding */
 
@@ -203,7 +204,7 @@ static PyObject *bind(PyObject *self, PyObject *arg) {
 static Client client_of(int id) {
     Client c = (clients && id >= 0 && id < MAX_PHYSICS_CLIENTS) ? clients[id] : NULL;
     if (!c || !b3.can_submit(c)) {
-        PyErr_Format(PyExc_RuntimeError, "pybullet client %d is not connected", id);
+        PyErr_Format(BulletError, "pybullet client %d is not connected", id);
         return NULL;
     }
     return c;
@@ -377,7 +378,7 @@ static int observe(Episode *e, double *obs, int first, double *sum) {
         !b3.actual_state(st, &body, &n_links, &n_q, &n_u, NULL, &q_all, &u_all, NULL, NULL, NULL,
                          &links, &velocities) ||
         n_links != e->n_links) {
-        PyErr_SetString(PyExc_RuntimeError, "getLinkState failed.");
+        PyErr_SetString(BulletError, "getLinkState failed.");
         return -1;
     }
     /* the arrays b3GetLinkState copies from: per link, the centre of mass' position and
@@ -533,7 +534,7 @@ static PyObject *Episode_step(Episode *e, PyObject *const *args, Py_ssize_t narg
     if (e->body >= 0) b3.contacts_of_a(cmd, e->body); /* as pybullet.c filters */
     if (e->plane >= 0) b3.contacts_of_b(cmd, e->plane);
     if (b3.status_type(b3.submit(c, cmd)) != CMD_CONTACT_POINT_INFORMATION_COMPLETED) {
-        PyErr_SetString(PyExc_RuntimeError, "getContactPoints failed.");
+        PyErr_SetString(BulletError, "getContactPoints failed.");
         return NULL;
     }
     b3.contact_points(c, &info);
@@ -605,8 +606,12 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__bullet(void) {
     PyObject *m;
     if (PyType_Ready(&EpisodeType) < 0 || !(m = PyModule_Create(&module))) return NULL;
+    BulletError = PyErr_NewException("coevolve.world._bullet.BulletError", PyExc_RuntimeError,
+                                     NULL);
     Py_INCREF(&EpisodeType);
-    if (PyModule_AddObject(m, "Episode", (PyObject *)&EpisodeType) < 0 ||
+    Py_XINCREF(BulletError);
+    if (!BulletError || PyModule_AddObject(m, "Episode", (PyObject *)&EpisodeType) < 0 ||
+        PyModule_AddObject(m, "BulletError", BulletError) < 0 ||
         PyModule_AddIntConstant(m, "GO_ON", GO_ON) < 0 ||
         PyModule_AddIntConstant(m, "ENDED", ENDED) < 0 ||
         PyModule_AddIntConstant(m, "BAD_ACTION", BAD_ACTION) < 0 ||

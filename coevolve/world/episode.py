@@ -435,7 +435,7 @@ class Simulator:
                     raise self._not_finite(after, episode.steps)
                 obs = after
                 break
-        except RuntimeError as err:  # a Bullet command that failed
+        except ext.BulletError as err:  # a Bullet command that failed
             raise SimulationError(f"{self.body.robot}: pybullet: {err}") from err
         total = episode.total
         if not math.isfinite(total):
