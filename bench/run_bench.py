@@ -42,7 +42,7 @@ from coevolve.evolution import evaluation
 from coevolve.evolution.engine import Evolution, EvolutionSettings, evaluator_spec
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator
 from coevolve.evolution.genome import Genome
-from coevolve.world import Simulator, WorldSettings
+from coevolve.robots import simulator
 from coevolve.world.compiled import LOOPS
 from coevolve.world.episode import motor_torques
 
@@ -79,7 +79,7 @@ def efficiency(settings: EvolutionSettings) -> tuple[float, float]:
     the same phases of the machine. Steady: not the first WARMUP generations, not the last."""
     seconds: list[float] = []
     bare: list[tuple[int, float]] = []
-    sim = Simulator(settings.robot, WorldSettings(), camera=False)
+    sim = simulator(settings.robot, camera=False)  # the default loop: only its bare loop runs
     rng = np.random.default_rng(0)
 
     def interleave(evo: Evolution) -> None:

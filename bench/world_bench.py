@@ -21,7 +21,7 @@ from contextlib import contextmanager
 import numpy as np
 import pybullet as pb
 
-from coevolve.body import ROBOTS
+from coevolve.robots import names, simulator
 from coevolve.world import Simulator, WorldSettings
 from coevolve.world.compiled import LOOPS
 
@@ -39,7 +39,7 @@ def _rss_mb() -> float:
 @contextmanager
 def simulators(robot: str) -> Iterator[dict[str, Simulator]]:
     """One Simulator per loop, as evolution's workers make them (no camera)."""
-    sims = {loop: Simulator(robot, WorldSettings(loop=loop), camera=False) for loop in LOOPS}
+    sims = {loop: simulator(robot, WorldSettings(loop=loop), camera=False) for loop in LOOPS}
     try:
         missing = [loop for loop, sim in sims.items() if sim.loop != loop]
         if missing:
@@ -124,7 +124,7 @@ def rebuild_rss_growth(robot: str, n: int, bodies: int = 1000) -> list[float]:
     """Resident memory growth (MB) after each fifth of `n` builds cycling through `bodies`
     random bodies (1: the same body every time, restarted), on the path evolution's workers
     take, counted from after 200 warm-up builds."""
-    with Simulator(robot, camera=False) as sim:
+    with simulator(robot, camera=False) as sim:
         rng = np.random.default_rng(2)
         genes = rng.normal(0, 0.5, (bodies, sim.body.n_genes))
         for i in range(200):
@@ -144,7 +144,7 @@ def run(quick: bool = False, long: bool = False) -> dict[str, float]:
           f"{repeats} repeats); compiled is the default, python the reference")
     print(f"{'robot':8} {'compiled':>9} {'python':>9} {'bare':>9} {'ratio':>6} {'python':>7} "
           f"{'rebuild ms':>11}")
-    for robot in ROBOTS:
+    for robot in names():
         with simulators(robot) as sims:
             speeds = loop_speeds(sims, STEPS_PER_REPEAT[robot], repeats)
             rebuild = _rebuild_ms(sims["compiled"], 50 if quick else 200, repeats)

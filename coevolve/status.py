@@ -12,6 +12,8 @@ A run is **running** while a process holds its lock. On this host the kernel say
 for a lock taken on another host (a Slurm node), the run counts as running only while it keeps
 writing (a row, its log or its checkpoint within the last `--stale` minutes), so the lock file a
 lost node leaves behind is reported as **interrupted**, like any unfinished run nobody holds.
+A run a stop signal ended says which and where (SIGTERM at 12,345 steps); one whose job was
+requeued (a Slurm time limit) is **requeued** until its job starts again.
 """
 
 from __future__ import annotations
@@ -31,9 +33,10 @@ from typing import Any
 from coevolve import rundir
 from coevolve.config import NON_RESULT_KEYS
 
-RUNNING, INTERRUPTED, FINISHED, FAILED, DAMAGED, PENDING = (
-    "running", "interrupted", "finished", "failed", "damaged", "pending")
-STATES = (RUNNING, INTERRUPTED, FAILED, DAMAGED, PENDING, FINISHED)
+RUNNING, REQUEUED, INTERRUPTED, FINISHED, FAILED, DAMAGED, PENDING = (
+    "running", "requeued", "interrupted", "finished", "failed", "damaged", "pending")
+STATES = (RUNNING, REQUEUED, INTERRUPTED, FAILED, DAMAGED, PENDING, FINISHED)
+STOPPED = (FINISHED, REQUEUED, INTERRUPTED, FAILED)  # a run nobody runs now
 RECENT = 10  # generations over which the recent speed is measured
 IDENTITY_KEYS = ("robot.name", "condition.name", "seed", "budget.steps", "budget.name")
 
@@ -117,35 +120,20 @@ def lock_held(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: flo
 
 
 # ------------------------------------------------------------------------------------ runs
-def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in config.items():
-        if isinstance(v, dict):
-            out |= _flat(v, f"{prefix}{k}.")
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: float,
              now: float) -> RunStatus:
-    """One run's status; a damaged file makes it `damaged`, with the reader's one line."""
-    s = RunStatus(Path(run_dir))
-    try:
-        prov = rundir.read_provenance(run_dir) or {}
-        config = prov.get("config") or rundir.read_config(run_dir) or {}
-        gens = rundir.read_generations(run_dir)
-        final = rundir.read_final(run_dir)
-    except rundir.RunDirError as err:
-        s.state, s.error = DAMAGED, str(err)
+    """One run's status: its summary (`rundir.run_summary`), running while a live process holds
+    its lock; a damaged file makes it `damaged`, with the reader's one line."""
+    run = rundir.run_summary(run_dir)
+    s = RunStatus(Path(run_dir), run.robot or "?", run.condition or "?", run.seed,
+                  budget=run.budget)
+    if run.problems:
+        s.state, s.error = DAMAGED, run.problems[0]
         return s
-    s.robot = (config.get("robot") or {}).get("name") or prov.get("robot") or "?"
-    s.condition = (config.get("condition") or {}).get("name") or prov.get("condition") or "?"
-    s.seed = config.get("seed", prov.get("seed"))
-    s.budget = prov.get("budget_steps") or (config.get("budget") or {}).get("steps")
-    s.config = {k: v for k, v in _flat(config).items()
+    s.config = {k: v for k, v in run.flat_config.items()
                 if not k.startswith(NON_RESULT_KEYS) and k not in IDENTITY_KEYS}
-    s.commit = (prov.get("git") or {}).get("commit")
+    s.commit = run.commit
+    gens = run.generations
     if gens is not None and len(gens):
         s.steps = int(gens["steps"].iloc[-1])
         s.best = float(gens["best_post_eval"].iloc[-1])
@@ -157,23 +145,38 @@ def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: floa
             s.rate = float(gens["steps_per_second"].iloc[-1])
     if lock_held(run_dir, held, stale_seconds, now):
         s.state = RUNNING
-    elif prov.get("status") == "finished" and final is not None:
-        s.state = FINISHED
-    elif prov.get("status") == "failed":
-        s.state, s.error = FAILED, prov.get("error")
     else:
-        s.state = INTERRUPTED
+        s.state = {rundir.FINISHED: FINISHED, rundir.FAILED: FAILED}.get(run.state, INTERRUPTED)
+        s.error = run.error
+        if s.state == INTERRUPTED:
+            _interruption(s, run.provenance or {})
     if s.state != RUNNING:
         s.rate = math.nan
     return s
+
+
+def _interruption(s: RunStatus, prov: dict[str, Any]) -> None:
+    """What stopped an interrupted run, when it says (a stop signal; a job the job system put
+    back in its queue is `requeued`: it continues by itself)."""
+    stops = prov.get("interruptions") or []
+    if prov.get("status") != "interrupted" or not stops:
+        return  # killed (kill -9, a lost node): nothing recorded
+    last = stops[-1]
+    if last.get("requeued"):
+        s.state = REQUEUED
+        n = sum(bool(x.get("requeued")) for x in stops)
+        s.notes.append(f"in the job queue to continue from {last.get('steps_done', 0):,} steps "
+                       f"(requeue {n})")
+    else:
+        s.notes.append(f"{last.get('signal')} at {last.get('steps_done', 0):,} steps")
 
 
 def mark_outliers(runs: list[RunStatus]) -> None:
     """Note the runs of another experiment or older code than most runs in the same tree."""
     if not runs:
         return
-    runs = [r for r in runs if r.state != PENDING]
-    commits = Counter(r.commit for r in runs if r.state != DAMAGED)
+    runs = [r for r in runs if r.state not in (PENDING, DAMAGED)]  # a damaged run has no config
+    commits = Counter(r.commit for r in runs)
     usual_commit = commits.most_common(1)[0][0] if commits else None
     for group in _groups(runs).values():
         keys = Counter(tuple(sorted((k, repr(v)) for k, v in r.config.items())) for r in group)
@@ -221,13 +224,12 @@ def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict
 
 
 def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:
-    """A run that stopped (finished, interrupted, or failed: a Ctrl-C'd or requeued job is
-    recorded failed) below the budget its sweep's latest command gives it is still to do: that
-    command extends it (docs/running.md, "Runs that grow")."""
+    """A run that stopped (finished, requeued, interrupted or failed) below the budget its
+    sweep's latest command gives it is still to do: that command extends it (docs/running.md,
+    "Runs that grow")."""
     for r in runs:
         target = budgets.get(r.path.resolve())
-        if (r.state in (FINISHED, INTERRUPTED, FAILED) and target and r.budget
-                and target > r.budget):
+        if r.state in STOPPED and target and r.budget and target > r.budget:
             r.notes.append(f"the sweep extends it from {r.budget:,} to {target:,} steps")
             r.state = PENDING if r.state == FINISHED else r.state
             r.budget = target

@@ -11,10 +11,12 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from coevolve.body import ROBOTS, make_body
+from coevolve import robots
+from coevolve.robots import make_body, simulator
 from coevolve.world import SimulationError, Simulator, Task, WorldSettings, compiled, episode
 from coevolve.world.episode import motor_torques
 
+ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
 SIZES = {"walker": (22, 6), "cheetah": (26, 6), "chain7": (27, 6), "chain13": (45, 12)}
 
 
@@ -29,7 +31,7 @@ def random_linear(sim: Simulator, seed: int = 0, scale: float = 0.5):
 
 @pytest.fixture(scope="module")
 def sims():
-    made = {robot: Simulator(robot) for robot in ROBOTS}
+    made = {robot: simulator(robot) for robot in ROBOTS}
     yield made
     for sim in made.values():
         sim.close()
@@ -67,7 +69,7 @@ def test_cheetah_random_policy_terminates_early(sims):
 def test_chain_runs_the_full_episode_and_pays_per_element_on_the_floor(robot):
     # without the speed penalty (the locked joints snap back from their initial perturbation,
     # whipping the chain's ends), a chain lying on the floor pays 0.1 per element per step
-    with Simulator(robot, WorldSettings(speed_penalty=0.0)) as sim:
+    with simulator(robot, WorldSettings(speed_penalty=0.0)) as sim:
         result = sim.episode(sim.body.zeros(), zero(sim.n_actions), seed=0)
     assert result.steps == 1000
     elements = len(sim.task.contact_links)
@@ -95,7 +97,7 @@ def test_same_genes_and_seed_give_the_same_trajectory_whatever_ran_before(robot,
     sim = sims[robot]
     genes = np.random.default_rng(1).normal(0, 0.3, sim.body.n_genes)
     first = sim.episode(genes, random_linear(sim), seed=(7, 1), max_steps=300, record=True)
-    other = Simulator("cheetah" if robot != "cheetah" else "walker")
+    other = simulator("cheetah" if robot != "cheetah" else "walker")
     for s in range(3):  # other bodies, other episodes, another client in the same process
         sim.episode(np.random.default_rng(s).normal(0, 1, sim.body.n_genes), random_linear(sim, s),
                     seed=s)
@@ -140,10 +142,10 @@ def test_a_world_emptied_of_its_last_body_is_a_fresh_world_bit_for_bit(robot, re
     repeat; every episode on it equals the episode on a world made by resetSimulation with a
     body just loaded (camera or not), to the last bit."""
     monkeypatch.setattr(episode, "WORLD_REUSES", 1)  # a fresh world for every episode
-    with Simulator(robot) as sim:
+    with simulator(robot) as sim:
         fresh = _sequence(sim)
     monkeypatch.setattr(episode, "WORLD_REUSES", reuses)
-    with Simulator(robot, camera=False) as sim:
+    with simulator(robot, camera=False) as sim:
         reused = _sequence(sim)
     for k, ((ret, steps, obs), (ret2, steps2, obs2)) in enumerate(zip(fresh, reused,
                                                                         strict=True)):
@@ -165,9 +167,9 @@ def test_a_kept_body_restarts_exactly_as_a_new_one(robot):
     """After an episode that ends on the ground, building the same genes again keeps the body
     and gives the state of a body just loaded into a fresh world: joints, links, no contacts."""
     genes = np.random.default_rng(8).normal(0, 0.7, make_body(robot).n_genes)
-    with Simulator(robot) as fresh:
+    with simulator(robot) as fresh:
         expected = _world_state(fresh, fresh.build(genes)[0])
-    with Simulator(robot, camera=False) as sim:
+    with simulator(robot, camera=False) as sim:
         first, _ = sim.build(genes)
         sim.run(sim.reset(genes, seed=2), holding(sim, 2.0, 0.2), max_steps=150)
         assert pb.getContactPoints(physicsClientId=sim.client)  # it lies or stands on the plane
@@ -241,7 +243,7 @@ def test_walker_feet_share_the_same_power(sims):
     (np.zeros((1, 6)), "expected 6 finite values"),
 ])
 def test_bad_actions_stop_with_one_clear_error(action, what, loop):
-    with Simulator("walker", WorldSettings(loop=loop)) as sim, \
+    with simulator("walker", WorldSettings(loop=loop)) as sim, \
             pytest.raises(SimulationError, match=f"walker: controller returned .*{what}"):
         sim.episode(np.zeros(14), lambda _o: action, seed=0)
 
@@ -251,7 +253,7 @@ def test_a_controller_error_reaches_the_caller_as_it_is(loop):
     def failing(_obs):
         raise RuntimeError("the brain broke")
 
-    with Simulator("walker", WorldSettings(loop=loop)) as sim, \
+    with simulator("walker", WorldSettings(loop=loop)) as sim, \
             pytest.raises(RuntimeError, match="the brain broke") as caught:
         sim.episode(np.zeros(14), failing, seed=0)
     assert not isinstance(caught.value, SimulationError)
@@ -277,7 +279,7 @@ needs_compiled = pytest.mark.skipif(
 
 def _loops(robot: str, settings: WorldSettings | None = None) -> dict[str, Simulator]:
     settings = settings or WorldSettings()
-    return {loop: Simulator(robot, dataclasses.replace(settings, loop=loop), camera=False)
+    return {loop: simulator(robot, dataclasses.replace(settings, loop=loop), camera=False)
             for loop in compiled.LOOPS}
 
 
@@ -340,7 +342,7 @@ def test_actions_of_any_numeric_kind_are_read_as_the_python_loop_reads_them():
 def test_the_compiled_loop_drives_the_client_pybullet_opened():
     from coevolve.world import _bullet  # type: ignore[attr-defined]
 
-    with Simulator("cheetah") as sim, Simulator("chain13") as other:
+    with simulator("cheetah") as sim, simulator("chain13") as other:
         for s in (sim, other):
             robot, _ = s.build(s.body.zeros())
             assert _bullet.num_joints(s.client, robot.uid) == pb.getNumJoints(
@@ -355,9 +357,9 @@ def test_without_the_compiled_loop_episodes_run_the_python_loop_saying_so_once(s
     code = ("import sys; sys.modules['coevolve.world._bullet'] = None  # as if never built\n"
             "import logging; logging.basicConfig()\n"
             "import numpy as np\n"
-            "from coevolve.world import Simulator\n"
+            "from coevolve.robots import simulator\n"
             "for _ in range(2):\n"
-            "    with Simulator('walker') as sim:\n"
+            "    with simulator('walker') as sim:\n"
             "        r = sim.episode(sim.body.zeros(), lambda o: np.zeros(6), seed=0)\n"
             "        print(sim.loop, r.steps, r.ret.hex())\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -370,7 +372,7 @@ def test_without_the_compiled_loop_episodes_run_the_python_loop_saying_so_once(s
 
 
 def test_the_python_loop_is_one_setting_away():
-    with Simulator("walker", WorldSettings(loop="python")) as sim:
+    with simulator("walker", WorldSettings(loop="python")) as sim:
         assert sim.loop == "python"
     with pytest.raises(ValueError, match="world.loop is 'fast'; allowed: compiled, python"):
         WorldSettings(loop="fast")
@@ -386,11 +388,12 @@ class _SpringyTask(Task):
 @needs_compiled
 def test_a_task_with_rules_the_compiled_loop_lacks_runs_the_python_loop_saying_so(caplog):
     compiled.say.cache_clear()
-    task = _SpringyTask(**{f.name: getattr(episode.TASKS["walker"], f.name)
+    task = _SpringyTask(**{f.name: getattr(robots.robot("walker").task, f.name)
                            for f in dataclasses.fields(Task)}, spring=1.0)
     with caplog.at_level("WARNING", logger=compiled.__name__):
         for _ in range(2):
-            with Simulator("walker", WorldSettings(loop="compiled"), task=task) as sim:
+            with Simulator(make_body("walker"), WorldSettings(loop="compiled"),
+                           task=task) as sim:
                 assert sim.loop == "python"
     said = [r.getMessage() for r in caplog.records if r.name == compiled.__name__]
     assert len(said) == 1 and "spring" in said[0] and "Python loop" in said[0]
