@@ -170,3 +170,18 @@ def _copy_run(src: Path, dst: Path) -> None:
     shutil.copytree(src, dst)
     # the copy is a run in its own right: its .hydra record moves with it
     assert (dst / ".hydra" / "config.yaml").exists()
+
+
+@pytest.mark.slow
+def test_a_run_resumes_on_the_other_episode_loop_to_the_same_results(reference, tmp_path):
+    """world.loop changes how fast a run goes, never what it computes: a run killed on the
+    Python loop and resumed on the compiled one (the default) ends as the run never stopped."""
+    run_dir = tmp_path / "run"
+    proc = start_cli(run_dir, [*RUN, "run.checkpoint_seconds=0", "evaluation.workers=1",
+                               "world.loop=python"])
+    wait_for_rows(proc, run_dir, 3)
+    _kill(proc, run_dir)
+    done = run_cli(run_dir, [*RUN, "run.checkpoint_seconds=0", "evaluation.workers=1"])
+    assert done.returncode == 0, output(done)[-3000:]
+    assert "resuming at generation" in output(done)
+    assert_same_results(reference, run_dir)
