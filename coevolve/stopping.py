@@ -8,8 +8,8 @@ last completed generation in its checkpoint on the way out, and the run layer re
 while the run winds down (a second Ctrl-C, the SIGTERM that follows a Slurm requeue), so the
 winding down is never cut short by one of them.
 
-A process whose runs are its children (a joblib or submitit_local sweep's driver) passes the
-signal on to each child that holds a run's lock and waits for them to record it (at most
+A process whose runs are its descendants (a joblib or submitit_local sweep's driver) passes the
+signal on to each of them that holds a run's lock and waits for them to record it (at most
 `PASS_ON_SECONDS`) before it stops itself: joblib kills its workers outright once the driver
 stops.
 
@@ -109,15 +109,26 @@ def _parent(pid: int) -> int | None:
     return int(stat[stat.rindex(")") + 2:].split()[1])  # after "pid (comm) state"
 
 
+def _descends_from(pid: int, ancestor: int) -> bool:
+    for _ in range(32):  # a job's process is a child (joblib) or a grandchild (submitit_local)
+        parent = _parent(pid)
+        if parent is None or parent <= 1:
+            return False
+        if parent == ancestor:
+            return True
+        pid = parent
+    return False
+
+
 def _child_runs() -> set[int]:
-    """This process's children that run a run now (they hold a lock: a run directory's)."""
+    """The processes under this one that run a run now (they hold a lock: a run directory's)."""
     me = os.getpid()
-    return {pid for pid in lock.held().values() if pid != me and _parent(pid) == me}
+    return {pid for pid in lock.held().values() if pid != me and _descends_from(pid, me)}
 
 
 def pass_on(signum: int, patience: float = PASS_ON_SECONDS) -> None:
-    """Send `signum` to the child processes that run a run and wait until they have stopped
-    it (released its lock), at most `patience` seconds."""
+    """Send `signum` to the processes under this one that run a run, and wait until they have
+    stopped it (released its lock), at most `patience` seconds."""
     children = _child_runs()
     for pid in children:
         with contextlib.suppress(ProcessLookupError):

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 from helpers import (
+    PYTHON,
     SMALL,
     assert_same_results,
     cli_command,
@@ -132,3 +133,53 @@ def test_a_run_stopped_before_its_first_generation(reference, tmp_path):
     done = run_cli(run_dir, RUN)
     assert done.returncode == 0, output(done)[-3000:]
     assert_same_results(reference, run_dir)
+
+
+# ------------------------------------------------------------------------------- sweeps
+SWEEP = ("robot=walker", "condition=fixed,coevolving", "seed=0,1", "budget.steps=3000", *SMALL,
+         "evaluation.workers=1")
+
+
+def start_sweep(sweep_dir: Path, *launcher: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [PYTHON, "-m", "coevolve", "-m", *SWEEP, *launcher, f"hydra.sweep.dir={sweep_dir}"],
+        cwd=sweep_dir.parent, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, start_new_session=True)
+
+
+@pytest.mark.parametrize("launcher,busy,then", [
+    # the basic launcher: the second job runs when stopped, the first is done
+    ((), ["walker/fixed/seed_1"], "2 ran, 1 resumed, 1 already finished"),
+    (("hydra/launcher=local", "hydra.launcher.n_jobs=2"),  # joblib: two jobs at once
+     ["walker/fixed/seed_0", "walker/fixed/seed_1"], "2 ran, 2 resumed"),
+    (("hydra/launcher=submitit_local", "hydra.launcher.cpus_per_task=1",  # all four at once
+      "hydra.launcher.timeout_min=5"), [f"walker/{c}/seed_{s}" for c in ("fixed", "coevolving")
+                                        for s in (0, 1)], "4 resumed"),
+], ids=["basic", "joblib", "submitit_local"])
+def test_sigterm_to_a_sweep_stops_its_running_jobs_and_starts_no_other(tmp_path, launcher,
+                                                                       busy, then):
+    """SIGTERM to the sweep's command alone: each job running then records its run interrupted
+    (a joblib driver passes the signal on to its jobs' processes and waits for them); no other
+    job starts; the summary says what stopped it and which runs; exit 143. The same command
+    then finishes the sweep."""
+    sweep_dir = tmp_path / "multirun"
+    proc = start_sweep(sweep_dir, *launcher)
+    for name in busy:
+        wait_for_rows(proc, sweep_dir / name, 2, timeout=120)
+    out = stop(proc, signal.SIGTERM, to_group=False)
+    assert proc.returncode == 128 + signal.SIGTERM, out[-3000:]
+    noise = [line for line in out.splitlines() if any(n in line for n in NOISE)]
+    assert not noise, "\n".join(noise)
+    assert "stopped by SIGTERM before all its jobs reported" in out, out[-3000:]
+    for name in busy:
+        assert load_json(sweep_dir / name / "provenance.json")["status"] == "interrupted"
+        assert f"INTERRUPTED {name}: SIGTERM at " in out, out[-3000:]
+    started = {str(r.parent.relative_to(sweep_dir))
+               for r in sweep_dir.glob("*/*/seed_*/provenance.json")}
+    if len(busy) < 4:  # the coevolving runs come after: none started
+        assert not any(name.startswith("walker/coevolving") for name in started), started
+
+    again = start_sweep(sweep_dir, *launcher)
+    out, _ = again.communicate(timeout=300)
+    assert again.returncode == 0, out[-3000:]
+    assert f"4 jobs: {then}" in out, out[-3000:]

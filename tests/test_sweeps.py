@@ -413,6 +413,85 @@ def test_scancelled_slurm_job_fails_the_sweep_instead_of_hanging(slurm, tmp_path
     assert prov(short)["status"] == "finished" and (short / "final.json").is_file()
 
 
+# a run of about a minute on the 2-core machines CI runs on; with USR2 25 s before the one-minute
+# limit (Slurm sends it up to 30 s earlier still), a submission computes for 5 to 35 s
+REQUEUED_RUN = ("robot=walker", "condition=fixed", "seed=0", "budget.steps=100000", "es.pairs=5",
+                "evaluation.workers=1")
+
+
+def _release_requeued(slurm) -> None:
+    """Let a requeued job start again now: Slurm holds a requeued job back for two minutes
+    (its BeginTime), which would only make this test long; the requeue itself is Slurm's and
+    submitit's, as on any cluster."""
+    out = slurm.run("squeue", "-h", "-o", "%i %T %r", check=False).stdout
+    for job_id, state, reason in (line.split(None, 2) for line in out.splitlines() if line):
+        if state == "PENDING" and reason.strip() == "BeginTime":
+            slurm.run("scontrol", "update", f"JobId={job_id}", "StartTime=now", check=False)
+
+
+@pytest.mark.slurm
+def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_run(
+        slurm, tmp_path):
+    """A run needing a few minutes under Slurm's one-minute limit: before each time limit
+    Slurm sends USR2 (signal_delay_s), submitit requeues the job, the run records it requeued
+    and stops; the requeued job resumes it from its checkpoint. It ends with the rows of an
+    uninterrupted run; coevolve.status shows it requeued, then running, then finished; the
+    summary counts the requeues."""
+    sweep_dir, reference = tmp_path / "multirun", tmp_path / "reference"
+    run = sweep_dir / "walker" / "fixed" / "seed_0"
+    env = {**slurm.env(), "PYTHONPATH": cli_env()["PYTHONPATH"]}
+    env.pop("HYDRA_FULL_ERROR", None)
+    alone = subprocess.Popen([sys.executable, "-m", "coevolve", *REQUEUED_RUN,
+                              f"hydra.run.dir={reference}"], cwd=tmp_path, env=cli_env(),
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log = tmp_path / "sweep.log"
+    states: list[str] = []  # what coevolve.status said, each change once
+    with log.open("w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "coevolve", "-m", "hydra/launcher=slurm",
+                                 "hydra.launcher.timeout_min=1",
+                                 "hydra.launcher.signal_delay_s=25",
+                                 "hydra.launcher.max_num_timeout=30",
+                                 "hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=1",
+                                 *REQUEUED_RUN, f"hydra.sweep.dir={sweep_dir}"],
+                                cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 900
+            while proc.poll() is None:
+                assert time.monotonic() < deadline, log.read_text()[-3000:]
+                _release_requeued(slurm)
+                if run.is_dir():  # what coevolve.status says of the run (its table's row)
+                    now = status.read_run(run, lock.held(), 900, time.time()).state
+                    if not states or states[-1] != now:
+                        states.append(now)
+                time.sleep(0.5)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            alone.wait(timeout=600)
+    output = log.read_text()
+    assert proc.returncode == 0, output[-3000:] + slurm.log_tails()
+    assert alone.returncode == 0, alone.stderr.read()[-3000:]
+    states.append(status.collect([sweep_dir])[0].state)
+    p = prov(run)
+    stops = p["interruptions"]
+    assert stops, "the run finished within one submission: it is too short for this machine"
+    assert all(s["signal"] == "SIGUSR2" and s["requeued"] for s in stops), stops
+    assert p["status"] == "finished" and len(p["resumes"]) == len(stops)
+    requeues = jobs(sweep_dir)["walker/fixed/seed_0"]["requeues"]
+    assert requeues >= len(stops)  # a USR2 before the run began requeued a job that had no run
+    # requeued, then running again, then finished: in that order
+    order = iter(states)
+    assert all(state in order for state in ("requeued", "running", "finished")), states
+    assert jobs(sweep_dir)["walker/fixed/seed_0"]["status"] == "finished"
+    times = f"{requeues} time{'s' if requeues > 1 else ''}"
+    assert f"1 jobs: 1 resumed; requeued {times} in all" in output, output[-3000:]
+    assert f"REQUEUED walker/fixed/seed_0: {requeues} time(s)" in output
+    assert generations(run) == generations(reference)
+    assert (run / "final.json").read_text() == (reference / "final.json").read_text()
+    for job_log in sweep_dir.glob(".submitit/*/*_log.*"):
+        assert "Traceback" not in job_log.read_text(), job_log
+
+
 def test_a_sweep_stopped_early_still_prints_what_it_knows(smoke, tmp_path):
     """A sweep that dies before its end (a cancelled Slurm job, Ctrl-C) prints the partial summary
     on the way out, even when nothing had imported pandas yet (it cannot be imported at exit)."""
