@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 PYTHON ?= python3.11
 SWEEPS ?=
 
-.PHONY: install test lint bench demo paper plan figures study-decay study results slurm-install slurm-up slurm-down clean
+.PHONY: install test lint bench demo paper plan figures study-decay study study-cheetah study-chain7 results slurm-install slurm-up slurm-down clean
 
 install: ## create .venv and install coevolve with its dev extra
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make install PYTHON=...)"; exit 1; }
@@ -84,6 +84,25 @@ study: ## study step 2: walker fixed/co-evolving/pre-evolved, seeds STUDY_SEEDS 
 	if [ $(STUDY_STEPS) -ge 5000000 ]; then $(PY) -m coevolve -m robot=walker condition=pre_evolved \
 		condition.source_sweep=$(RESULTS)/study seed='$(STUDY_SEEDS)' budget=study \
 		budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER); fi
+	$(MAKE) results
+
+# stages 2 and 3 of the study (issue 16): HalfCheetah (fixed, co-evolving, then pre-evolved) and
+# the 7-element chain (co-evolving, then pre-evolved: the paper runs no fixed chains), seeds 0-9
+ROBOT_SEEDS ?= range(10)
+study-cheetah: ## study stage 2: cheetah fixed/co-evolving then pre-evolved, seeds 0-9, to STUDY_STEPS, then results
+	$(PY) -m coevolve -m robot=cheetah condition=fixed,coevolving seed='$(ROBOT_SEEDS)' \
+		budget=study budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER)
+	$(MAKE) study-pre-evolved-cheetah
+
+study-chain7: ## study stage 3: chain7 co-evolving then pre-evolved, seeds 0-9, to STUDY_STEPS, then results
+	$(PY) -m coevolve -m robot=chain7 condition=coevolving seed='$(ROBOT_SEEDS)' \
+		budget=study budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER)
+	$(MAKE) study-pre-evolved-chain7
+
+study-pre-evolved-%:
+	$(PY) -m coevolve -m robot=$* condition=pre_evolved condition.source_sweep=$(RESULTS)/study \
+		seed='$(ROBOT_SEEDS)' budget=study budget.steps=$(STUDY_STEPS) \
+		hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER)
 	$(MAKE) results
 
 # the milestone docs/results.md reports: every run as it stood when it finished MILESTONE steps
