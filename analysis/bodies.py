@@ -24,22 +24,23 @@ from coevolve import rundir
 from . import load
 from .context import Context, FigureResult
 from .display import robot_display, robot_label
-from .figures import CHAINS, DPI, HAND_DESIGNED, figure_robots, register_figure
+from .figures import DPI, NO_CHAINS, NO_HAND_DESIGNED, figure_robots, register_figure
 
 CONDITION = "coevolving"
 WIDTH = 1300  # pixels (6.5 in at the figures' 200 dpi): pictures are tiled in rows this wide
 TITLE_POINTS, LABEL_POINTS = 8, 5.5
-OPTION_KEYS = ("change_rate", "angle_range", "limit_range", "start_lift")
 
 
 def _body_options(row: pd.Series) -> dict[str, float]:
     """The run's body variation ranges from its (flattened) config."""
-    out = {}
-    for k in OPTION_KEYS:
-        v = row.get(f"robot.{k}")
-        if v is not None and not (isinstance(v, float) and math.isnan(v)):
-            out[k] = float(v)
-    return out
+    from coevolve.robots import body_options
+
+    robot = {k.removeprefix("robot."): v for k, v in row.items()
+             if isinstance(k, str) and k.startswith("robot.")
+             and v is not None and not (isinstance(v, float) and math.isnan(v))}
+    robot["options"] = {k.removeprefix("options."): v for k, v in robot.items()
+                        if k.startswith("options.")}
+    return dict(body_options(robot))
 
 
 def _read_best(row: pd.Series) -> tuple[np.ndarray, float, str | None] | None:
@@ -97,8 +98,8 @@ def _entries(ctx: Context, robot: str, notes: list[str]) -> list[dict[str, Any]]
 def _pictures(robot: str, entries: list[dict[str, Any]],
               notes: list[str]) -> list[tuple[str, np.ndarray]]:
     """(label, image) of the hand-designed body and of each entry, at one scale."""
-    from coevolve.body import make_body
     from coevolve.render import render_bodies
+    from coevolve.robots import make_body
 
     bodies: dict[tuple, Any] = {}
 
@@ -235,7 +236,7 @@ def body_figure(ctx: Context, out: Path, *, key: str, title: str, robots: list[s
 def figure5(ctx: Context, out: Path) -> FigureResult:
     """The best co-evolved bodies of every robot with a hand-designed bauplan."""
     return body_figure(ctx, out, key="figure5", title="Figure 5: co-evolved bodies",
-                       robots=figure_robots(ctx, evolved_bauplan=False), nobody=HAND_DESIGNED,
+                       robots=figure_robots(ctx, evolved_bauplan=False), nobody=NO_HAND_DESIGNED,
                        what="Bodies of the best co-evolved robots with a hand-designed bauplan.")
 
 
@@ -243,6 +244,6 @@ def figure5(ctx: Context, out: Path) -> FigureResult:
 def figure7(ctx: Context, out: Path) -> FigureResult:
     """The best co-evolved chains: the bauplans evolution found."""
     return body_figure(ctx, out, key="figure7", title="Figure 7: co-evolved chains",
-                       robots=figure_robots(ctx, evolved_bauplan=True), nobody=CHAINS,
+                       robots=figure_robots(ctx, evolved_bauplan=True), nobody=NO_CHAINS,
                        what="Bodies of the best co-evolved chains: the bauplans evolution "
                        "found from a uniform line of identical elements.")

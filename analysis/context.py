@@ -29,6 +29,7 @@ class Options:
     confidence: float = 0.9
     alpha: float = 0.05
     budget: float | None = None  # a milestone: every run as it stood when it finished this budget
+    seeds: tuple[int, ...] | None = None  # only these seeds (None: every seed found)
     #: the comparisons (a, b) of every robot's family; None: the paper's, from the conditions
     #: present (`stats.comparisons_for`)
     compare: tuple[tuple[str, str], ...] | None = None

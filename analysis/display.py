@@ -1,13 +1,15 @@
 """What analysis knows of a robot or a condition: its label, colour, place in every table and
-figure, and (for a robot) which figures and which comparisons the paper gives it.
+figure, and (for a robot) which figures and which comparisons it gets.
 
-`robot_display` and `condition_display` are the only places that spell a robot's or a
-condition's name: every table, figure and report asks them. A robot or condition they do not
-know (a plugin's) still gets a label (its name), a colour (a spare one of the palette, chosen
-from its name so it does not depend on what else is drawn), a place after the paper's ones
-(by name), the hand-designed-bauplan figures (2, 3, 4, 5) and every pair of its conditions
-compared. Pointing these two functions at a registry of robots and conditions is all a plugin
-needs to be shown its own way.
+`robot_display` and `condition_display` are the only places analysis asks: every table, figure
+and report goes through them. They read the registries (`coevolve.robots`,
+`coevolve.evolution.conditions`: label, colour, picture size, whether a body is a chain whose
+bauplan evolves), and add the paper's design, which no registration holds: the order of its
+robots and conditions and each robot's family of comparisons. A robot or condition no package
+registers (runs read from elsewhere) still gets a label (its name), a colour (a spare one of the
+palette, chosen from its name so that it does not depend on what else is drawn), a place after
+the paper's ones (by name), the hand-designed-bauplan figures (2, 3, 4, 5) and every pair of its
+conditions compared.
 """
 
 from __future__ import annotations
@@ -16,22 +18,25 @@ import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import matplotlib.colors
 import seaborn as sns
 
 RGB = tuple[float, float, float]
 _PALETTE: list[RGB] = [tuple(c) for c in sns.color_palette("colorblind")]  # type: ignore[misc]
-UNKNOWN_ORDER = 99  # robots and conditions analysis does not know come after the paper's
+UNKNOWN_ORDER = 99  # robots and conditions the paper does not have come after its own
 
-#: The paper's three conditions and its three comparisons of them (a vs b: "is a different
-#: from b"); a hand-designed-bauplan robot of the paper is compared on all three.
+#: The paper's three conditions, in its order, and its two families of comparisons (a vs b:
+#: "is a different from b"), each robot's one Bonferroni family.
 PAPER_CONDITIONS = ("fixed", "coevolving", "pre_evolved")
 THREE_WAY = (("coevolving", "fixed"), ("coevolving", "pre_evolved"), ("pre_evolved", "fixed"))
 CHAINS = (("coevolving", "pre_evolved"),)  # the paper runs no fixed chains
+#: The paper's robots, in its order, with their families (its design, not their registration).
+PAPER_ROBOTS = {"walker": THREE_WAY, "cheetah": THREE_WAY, "chain7": CHAINS, "chain13": CHAINS}
 
 
 @dataclass(frozen=True)
 class RobotDisplay:
-    """How one robot is shown. `evolved_bauplan`: its bauplan evolves (the chains: Figures 6
+    """How one robot is shown. `evolved_bauplan`: its bauplan evolves (a chain: Figures 6
     and 7), else it is hand-designed (Figures 2, 4 and 5). `comparisons`: the paper's family of
     comparisons for it, None for a robot the paper does not have (then every pair of its
     conditions). `picture`: the size (pixels) of one of its bodies in Figures 5 and 7."""
@@ -56,49 +61,49 @@ class ConditionDisplay:
     paper: bool = False
 
 
-_ROBOTS = {
-    r.name: r for r in (
-        RobotDisplay("walker", "Walker2D", _PALETTE[4], 0, comparisons=THREE_WAY,
-                     picture=(150, 190)),  # walkers are tall, chains long
-        RobotDisplay("cheetah", "HalfCheetah", _PALETTE[1], 1, comparisons=THREE_WAY),
-        RobotDisplay("chain7", "7-element chain", _PALETTE[9], 2, evolved_bauplan=True,
-                     comparisons=CHAINS, picture=(260, 160)),
-        RobotDisplay("chain13", "13-element chain", _PALETTE[0], 3, evolved_bauplan=True,  # blues
-                     comparisons=CHAINS, picture=(300, 160)),
-    )
-}
-_CONDITIONS = {
-    c.name: c for c in (
-        ConditionDisplay("fixed", "fixed", _PALETTE[0], 0, paper=True),
-        ConditionDisplay("coevolving", "co-evolving", _PALETTE[3], 1, paper=True),
-        ConditionDisplay("pre_evolved", "pre-evolved", _PALETTE[2], 2, paper=True),
-    )
-}
-
-
 def _spare_color(name: str, taken: Iterable[RGB]) -> RGB:
-    """A palette colour no known robot or condition uses, picked by the name's checksum."""
+    """A palette colour nothing registered uses, picked by the name's checksum."""
     used = set(taken)
-    spare = [c for c in _PALETTE if c not in used]
+    spare = [c for c in _PALETTE if c not in used] or _PALETTE
     return spare[zlib.crc32(name.encode()) % len(spare)]
+
+
+def _rgb(colour: str) -> RGB:
+    return tuple(float(x) for x in matplotlib.colors.to_rgb(colour))  # type: ignore[return-value]
+
+
+def _order(name: str, paper: Iterable[str]) -> int:
+    return list(paper).index(name) if name in paper else UNKNOWN_ORDER
 
 
 def robot_display(name: str) -> RobotDisplay:
     """The one source of a robot's display facts; an unknown robot gets defaults, never an
-    error. Not cached: a registry pointed to here may learn robots while analysis runs."""
-    if name in _ROBOTS:
-        return _ROBOTS[name]
-    return RobotDisplay(name, name, _spare_color(name, (r.color for r in _ROBOTS.values())),
-                        UNKNOWN_ORDER)
+    error. Not cached: the registry may learn robots while analysis runs."""
+    from coevolve import robots
+    from coevolve.body import Chain
+
+    registered = robots.robot(name) if name in robots.ROBOTS else None
+    taken = [_rgb(r.colour) for r in robots.ROBOTS if r.colour]
+    if registered is None:
+        return RobotDisplay(name, name, _spare_color(name, taken), _order(name, PAPER_ROBOTS),
+                            comparisons=PAPER_ROBOTS.get(name))
+    return RobotDisplay(
+        name, registered.label,
+        _rgb(registered.colour) if registered.colour else _spare_color(name, taken),
+        _order(name, PAPER_ROBOTS), evolved_bauplan=issubclass(registered.body, Chain),
+        comparisons=PAPER_ROBOTS.get(name), picture=registered.picture)
 
 
 def condition_display(name: str) -> ConditionDisplay:
     """The one source of a condition's display facts; an unknown condition gets defaults."""
-    if name in _CONDITIONS:
-        return _CONDITIONS[name]
-    return ConditionDisplay(name, name, _spare_color(name, (c.color for c in
-                                                            _CONDITIONS.values())),
-                            UNKNOWN_ORDER)
+    from coevolve.evolution import conditions
+
+    registered = conditions.condition(name) if name in conditions.CONDITIONS else None
+    taken = [_rgb(c.colour) for c in conditions.CONDITIONS if c.colour]
+    color = (_rgb(registered.colour) if registered is not None and registered.colour
+             else _spare_color(name, taken))
+    return ConditionDisplay(name, registered.label if registered is not None else name, color,
+                            _order(name, PAPER_CONDITIONS), paper=name in PAPER_CONDITIONS)
 
 
 def robot_label(robot: str) -> str:

@@ -247,8 +247,8 @@ def curve_figure(
     return result
 
 
-HAND_DESIGNED = "no runs of a robot with a hand-designed bauplan"
-CHAINS = "no runs of a robot whose bauplan evolves (the chains)"
+NO_HAND_DESIGNED = "no runs of a robot with a hand-designed bauplan"
+NO_CHAINS = "no runs of a robot whose bauplan evolves (the chains)"
 
 
 @register_figure
@@ -258,7 +258,7 @@ def figure2(ctx: Context, out: Path) -> FigureResult:
         ctx, out, key="figure2", title="Figure 2: fixed vs co-evolving",
         robots=figure_robots(ctx, evolved_bauplan=False), conditions=["fixed", "coevolving"],
         what="Best post-evaluated performance over environment steps, fixed vs co-evolving "
-        "morphology", nobody=HAND_DESIGNED,
+        "morphology", nobody=NO_HAND_DESIGNED,
     )
 
 
@@ -319,7 +319,7 @@ def figure4(ctx: Context, out: Path) -> FigureResult:
         robots=robots,
         conditions=every_condition(ctx, robots, ["fixed", "coevolving", "pre_evolved"]),
         what="Best post-evaluated performance over environment steps in the fixed, co-evolving "
-        "and pre-evolved conditions", nobody=HAND_DESIGNED,
+        "and pre-evolved conditions", nobody=NO_HAND_DESIGNED,
     )
 
 
@@ -333,5 +333,5 @@ def figure6(ctx: Context, out: Path) -> FigureResult:
         robots=robots, conditions=every_condition(ctx, robots, ["coevolving", "pre_evolved"]),
         what="Best post-evaluated performance over environment steps of agents made of "
         "identical elements whose bauplan evolves, co-evolving vs pre-evolved",
-        nobody=CHAINS,
+        nobody=NO_CHAINS,
     )

@@ -62,7 +62,7 @@ def compute(data: Dataset, options: Options | None = None) -> Context:
     options = options or Options()
     check_comparisons(data.runs, options.compare)
     t0 = time.perf_counter()
-    sel = select(data, options.include_unfinished)
+    sel = select(data, options.include_unfinished, options.seeds)
     ids = set(sel.included["run_id"])
     grids = grids_for(sel.included, options)
 

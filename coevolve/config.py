@@ -29,8 +29,7 @@ from coevolve.world.settings import WorldSettings
 if TYPE_CHECKING:
     from coevolve.evolution.engine import EvolutionSettings
 
-ROBOTS = ("walker", "cheetah", "chain7", "chain13")
-CONDITIONS = ("fixed", "coevolving", "pre_evolved")
+CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # the app's config groups (package data)
 
 
 class Squash(Enum):
@@ -48,6 +47,11 @@ class Energy(Enum):
     output = "output"
 
 
+class Loop(Enum):
+    compiled = "compiled"  # Bullet's C API from compiled code (coevolve/world/_bullet.c)
+    python = "python"  # the reference loop; the same results
+
+
 class Tracker(Enum):
     none = "none"  # no tracking: the run directory is the whole record
     mlflow = "mlflow"
@@ -60,7 +64,7 @@ class Seeding(Enum):
 
 @dataclass
 class RobotConfig:
-    name: str = MISSING  # one of ROBOTS (a plain string: it names run directories)
+    name: str = MISSING  # a registered robot (a plain string: it names run directories)
     change_rate: float = 0.2  # ± fraction of the hand-designed value (chains: 0.5)
     angle_range: float | None = None  # chains: ± default angle of an element, rad (135°)
     limit_range: float | None = None  # chains: ± each joint limit, rad (180°)
@@ -73,14 +77,17 @@ class RobotConfig:
     limit_penalty: float = 0.0  # per joint at a limit, per step
     floor_penalty: float = 0.0  # per element on the floor, per step
     energy_coef: float = 0.0  # per N·m of summed absolute torque, per step
+    # a plugin body's own options (its constructor's keywords beyond the ones above)
+    options: dict[str, float] | None = None
 
 
 @dataclass
 class ConditionConfig:
-    name: str = MISSING  # one of CONDITIONS
+    name: str = MISSING  # a registered condition
     source: str | None = None  # pre_evolved: a finished co-evolving run directory
     # pre_evolved in a sweep: takes <source_sweep>/<robot>/coevolving/seed_<seed>
     source_sweep: str | None = None
+    options: dict[str, Any] | None = None  # a plugin condition's own settings
 
 
 @dataclass
@@ -123,7 +130,8 @@ class BodyConfig:
     squash: Squash = Squash.tanh  # the paper; clip is what the released code does
 
 
-WorldConfig = _twin(WorldSettings, "WorldConfig", energy_from=(Energy, Energy.torque))
+WorldConfig = _twin(WorldSettings, "WorldConfig", energy_from=(Energy, Energy.torque),
+                    loop=(Loop, Loop(WorldSettings.loop)))
 
 
 @dataclass
@@ -162,7 +170,7 @@ INFINITE_OK = ("run.checkpoint_seconds",)
 
 # keys that change how fast a run goes or where it is also logged, never what it computes: a run
 # may resume with others (`logger` itself too: runs made before it existed have none)
-NON_RESULT_KEYS = ("evaluation.workers", "run.checkpoint_seconds", "logger",
+NON_RESULT_KEYS = ("evaluation.workers", "world.loop", "run.checkpoint_seconds", "logger",
                    *(f"logger.{f.name}" for f in dataclasses.fields(LoggerConfig)))
 
 
@@ -222,7 +230,11 @@ def typed(cfg: DictConfig) -> DictConfig:
 
 def validate(cfg: DictConfig) -> None:
     """Range checks a schema cannot express; one message naming the key and what is allowed."""
-    for key, allowed_names in (("robot.name", ROBOTS), ("condition.name", CONDITIONS)):
+    from coevolve import robots  # the registries: load the plugins, so only when validating
+    from coevolve.evolution import conditions
+
+    for key, allowed_names in (("robot.name", robots.names()),
+                               ("condition.name", conditions.names())):
         if OmegaConf.select(cfg, key) not in allowed_names:
             raise ConfigError(f"{key}={OmegaConf.select(cfg, key)} is not allowed: it must be "
                               f"one of {', '.join(allowed_names)}")
@@ -253,18 +265,30 @@ def validate(cfg: DictConfig) -> None:
     if not 0 <= fraction <= 1:
         raise ConfigError(f"brain.normaliser_fraction={fraction} is not allowed: it must be in "
                           "[0, 1]")
-    n = {"walker": 6, "cheetah": 6, "chain7": 6, "chain13": 12}[cfg.robot.name]
-    if len(cfg.robot.motor_coefs) != n:
+    robot = robots.robot(cfg.robot.name)
+    if len(cfg.robot.motor_coefs) != robot.n_motors:
         raise ConfigError(f"robot.motor_coefs has {len(cfg.robot.motor_coefs)} values; "
-                          f"{cfg.robot.name} has {n} motors")
-    if cfg.condition.name == "pre_evolved":
+                          f"{robot.name} has {robot.n_motors} motors")
+    options = dict(robots.body_options(plain(cfg)["robot"]))
+    try:
+        robot.make_body(**options)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"robot: the body options {options} are not allowed: {err}") from None
+    cond = conditions.condition(cfg.condition.name)
+    if cond.needs_source:
         if (cfg.condition.source is None) == (cfg.condition.source_sweep is None):
-            raise ConfigError("condition=pre_evolved needs exactly one of condition.source=<a "
-                              "co-evolving run dir> or condition.source_sweep=<a co-evolving "
-                              "sweep dir>")
+            source = conditions.condition(str(cond.source)).label
+            raise ConfigError(f"condition={cond.name} needs exactly one of condition.source=<a "
+                              f"{source} run dir> or condition.source_sweep=<a {source} sweep "
+                              "dir>")
     elif cfg.condition.source is not None or cfg.condition.source_sweep is not None:
-        raise ConfigError(f"condition.source is only for condition=pre_evolved, not "
+        takes = [c.name for c in conditions.CONDITIONS if c.needs_source]
+        raise ConfigError(f"condition.source is only for condition={'|'.join(takes)}, not "
                           f"{cfg.condition.name}")
+    try:
+        cond.configured(plain(cfg)["condition"].get("options"))
+    except ValueError as err:
+        raise ConfigError(f"condition.options: {err}") from None
     if cfg.logger.name == Tracker.mlflow and importlib.util.find_spec("mlflow") is None:
         raise ConfigError("logger=mlflow needs the mlflow package: pip install -e '.[mlflow]' "
                           "(or logger=none)")
@@ -278,9 +302,11 @@ class ValidateConfig(Callback):
     so this exits instead.)"""
 
     def _check(self, config: DictConfig) -> None:
+        from coevolve.registry import PluginError
+
         try:
             validate(typed(config))
-        except ConfigError as err:
+        except (ConfigError, PluginError) as err:
             raise SystemExit(f"coevolve: {err}") from None
 
     @staticmethod
@@ -319,21 +345,16 @@ def plain(cfg: DictConfig) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------- config -> the engine's settings
-def body_options(robot: dict[str, Any]) -> tuple[tuple[str, float], ...]:
-    """The robot group's body variation ranges that are set, as the body's keyword options."""
-    keys = ("change_rate", "angle_range", "limit_range", "start_lift")
-    return tuple((k, float(robot[k])) for k in keys if robot.get(k) is not None)
-
-
 def settings_from(cfg: dict[str, Any],
                   source: dict[str, Any] | None = None) -> EvolutionSettings:
     """Plain resolved config (and a pre-evolved source) -> the engine's settings."""
+    from coevolve import robots
     from coevolve.evolution.engine import EvolutionSettings  # the simulator: only to build a run
-    from coevolve.world import TASKS
 
     robot = cfg["robot"]
     task = dataclasses.replace(
-        TASKS[robot["name"]], power=robot["power"], motor_coefs=tuple(robot["motor_coefs"]),
+        robots.robot(robot["name"]).task, power=robot["power"],
+        motor_coefs=tuple(robot["motor_coefs"]),
         min_height=robot["min_height"], max_pitch=robot["max_pitch"],
         fall_links=tuple(robot["fall_links"]), limit_penalty=robot["limit_penalty"],
         floor_penalty=robot["floor_penalty"], energy_coef=robot["energy_coef"])
@@ -350,4 +371,5 @@ def settings_from(cfg: dict[str, Any],
         squash=source["squash"] if source else cfg["body"]["squash"],
         world=WorldSettings(**cfg["world"]),
         source_body=tuple(source["genes"]) if source else None,
-        task=task, body_options=body_options(robot), seeding=cfg["seeding"])
+        condition_options=tuple((cfg["condition"].get("options") or {}).items()),
+        task=task, body_options=robots.body_options(robot), seeding=cfg["seeding"])

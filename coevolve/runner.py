@@ -8,22 +8,22 @@ provenance.json up to date (running -> finished, or failed with the error).
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import logging
-import os
 import socket
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
 
-from coevolve import numerics, provenance, rundir, tracking
+from coevolve import lock, numerics, provenance, rundir, tracking
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, validate
+from coevolve.evolution import conditions
 from coevolve.evolution.engine import Evolution
 from coevolve.records import RunRecorder
-from coevolve.rundir import FINAL, HydraRecord, RunDirError, WriteError
+from coevolve.robots import PAPER_BODY_KEYS
+from coevolve.rundir import HydraRecord, RunDirError, WriteError
+from coevolve.stopping import Interrupted
 
 log = logging.getLogger("coevolve")
 
@@ -31,6 +31,15 @@ log = logging.getLogger("coevolve")
 class RunError(CompactHydraException, RuntimeError):
     """A run that cannot start as asked (bad source, a directory holding another experiment);
     Hydra prints just the message."""
+
+
+class RunElsewhere(RunError):
+    """Another process runs this run now (its lock is held): not a failure of this command, and
+    said as such (a sweep counts it apart; exit code 3)."""
+
+    def __init__(self, busy: lock.Busy) -> None:
+        super().__init__(str(busy))
+        self.holder = busy.holder
 
 
 # --------------------------------------------------------------------------- config -> settings
@@ -41,14 +50,16 @@ def source_dir(cfg: dict[str, Any]) -> tuple[Path, str] | None:
     if cond["source"] is not None:
         return Path(cond["source"]), f"condition.source={cond['source']}"
     if cond["source_sweep"] is not None:
-        path = (Path(cond["source_sweep"]) / cfg["robot"]["name"] / "coevolving"
+        source_condition = conditions.condition(cond["name"]).source
+        path = (Path(cond["source_sweep"]) / cfg["robot"]["name"] / str(source_condition)
                 / f"seed_{cfg['seed']}")
         return path, f"condition.source_sweep={cond['source_sweep']} ({path})"
     return None
 
 
 def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> dict[str, Any]:
-    """The body of a finished co-evolving run of the same robot, squashed as it was there."""
+    """The body of a finished run of the same robot and of the condition this run's takes its
+    body from (pre_evolved: co-evolving), squashed as it was there."""
     robot = cfg["robot"]["name"]
     where = where or f"condition.source={path}"
     if not path.is_dir():
@@ -58,10 +69,12 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
         raise RunError(f"{where}: not a coevolve run (no provenance.json)")
     if prov.get("robot") != robot:
         raise RunError(f"{where} is a {prov.get('robot')} run; this run's robot is {robot}")
-    if prov.get("condition") != "coevolving":
-        raise RunError(f"{where} is a {prov.get('condition')} run; pre_evolved needs a "
-                       "co-evolving run")
-    if prov.get("status") != "finished" or rundir.read_final(path) is None:
+    cond = conditions.condition(cfg["condition"]["name"])
+    if prov.get("condition") != cond.source:
+        wanted = conditions.condition(str(cond.source)).label
+        raise RunError(f"{where} is a {prov.get('condition')} run; {cond.name} needs a "
+                       f"{wanted} run")
+    if not rundir.is_finished(prov, rundir.read_final(path)):
         raise RunError(f"{where} is not finished (status: {prov.get('status')}); finish it "
                        "first (re-run its command to resume it)")
     body, best = rundir.read_best_body(path), rundir.read_best(path)
@@ -69,7 +82,7 @@ def load_source(path: Path, cfg: dict[str, Any], where: str | None = None) -> di
         raise RunError(f"{where} is finished but has no {rundir.BEST_BODY} or {rundir.BEST}")
     genes = best["body_genes"].tolist()
     src_robot = (prov.get("config") or {}).get("robot", {})
-    for key in ("change_rate", "angle_range", "limit_range", "start_lift"):
+    for key in (*PAPER_BODY_KEYS, "options"):  # what builds the bodies
         if src_robot.get(key) != cfg["robot"].get(key):
             raise RunError(f"{where} built its bodies with robot.{key}={src_robot.get(key)}; "
                            f"this run has robot.{key}={cfg['robot'].get(key)}")
@@ -128,8 +141,7 @@ def _budget_rule(run_dir: Path, prov: dict[str, Any], budget: int) -> str:
                        "(hydra.run.dir=... or hydra.sweep.dir=...).")
     if budget == recorded:
         return "same"
-    finished = prov.get("status") == "finished" and (run_dir / FINAL).exists()
-    if finished and steps and budget <= steps[-1]:
+    if rundir.is_finished(prov, rundir.read_final(run_dir)) and steps and budget <= steps[-1]:
         return "done"
     return "extend"
 
@@ -147,33 +159,6 @@ def _nothing_computed(run_dir: Path, prov: dict[str, Any]) -> bool:
     source): it holds no results, so a corrected config may start there afresh."""
     return (prov.get("status") == "failed" and not prov.get("steps_done")
             and not rundir.has_checkpoint(run_dir) and _steps_done(run_dir) == 0)
-
-
-@contextlib.contextmanager
-def _exclusive(run_dir: Path) -> Iterator[None]:
-    """Hold the run directory's lock, so two processes (a sweep re-run while the first one's
-    Slurm jobs still run) never write one run. The kernel drops it when the process dies."""
-    path = run_dir / rundir.LOCK
-    with rundir.writing(path):
-        f = open(path, "a+")  # noqa: SIM115 - closed by the with below, around the run
-    with f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.seek(0)
-            holder = f.read().strip() or "another process"
-            raise RunError(f"{run_dir} is being run by {holder}; not starting it twice") from None
-        with rundir.writing(path):  # a full disk: one line, not a traceback
-            f.seek(0)
-            f.truncate()
-            f.write(f"pid {os.getpid()} on {socket.gethostname()} since {provenance.now()}\n")
-            f.flush()
-        try:
-            yield
-        finally:
-            f.seek(0)
-            f.truncate()
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None,
@@ -214,7 +199,7 @@ def _decide(resolved: dict[str, Any], run_dir: Path, overrides: list[str],
                            "(hydra.run.dir=... or hydra.sweep.dir=...).")
         budget = _budget_rule(run_dir, prov, resolved["budget"]["steps"])
         final = rundir.read_final(run_dir)
-        if prov.get("status") == "finished" and budget != "extend" and final is not None:
+        if budget != "extend" and rundir.is_finished(prov, final):
             log.info("%s is already finished (%s steps); nothing to do", run_dir,
                      prov.get("steps_done"))
             return {"status": "already finished", "started_as": None, "final": final}
@@ -223,12 +208,16 @@ def _decide(resolved: dict[str, Any], run_dir: Path, overrides: list[str],
         raise RunError(rundir.unwritable_message(run_dir, blocked))
     with rundir.writing(run_dir):
         run_dir.mkdir(parents=True, exist_ok=True)
-    with _exclusive(run_dir):
-        if prov is None and hydra is not None:
-            rundir.write_hydra_record(run_dir, hydra)
-        log_file = rundir.job_log(run_dir) if hydra is not None else contextlib.nullcontext()
-        with log_file:
-            return _run(resolved, run_dir, prov, overrides, hydra)
+    try:
+        with lock.holding(run_dir):  # Busy comes only from here: one run per directory
+            if prov is None and hydra is not None:
+                rundir.write_hydra_record(run_dir, hydra)
+            log_file = (rundir.job_log(run_dir) if hydra is not None
+                        else contextlib.nullcontext())
+            with log_file:
+                return _run(resolved, run_dir, prov, overrides, hydra)
+    except lock.Busy as busy:
+        raise RunElsewhere(busy) from None
 
 
 def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
@@ -275,6 +264,7 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
             log.warning("%s has rows but no checkpoint: computing it again from its first "
                         "generation (to the same rows)", run_dir)
     rundir.write_provenance(run_dir, prov)
+    evolution: Evolution | None = None
     try:
         # inside the try: a bad pre-evolved source marks this run failed, named in the summary
         source = frozen_body(resolved, prov)
@@ -289,7 +279,8 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
         recorder = RunRecorder(run_dir, settings.robot, settings.squash,
                                dict(settings.body_options))
         with tracking.tracked(resolved, run_dir, recorder) as recorder:  # logger=none: as it is
-            final = Evolution(settings, run_dir, recorder).run()
+            evolution = Evolution(settings, run_dir, recorder)
+            final = evolution.run()
         if final is None:  # the checkpoint says finished: killed before provenance said so,
             # or back at a budget it had finished when an extension began
             final = rundir.read_final(run_dir) or RunRecorder.reinstate_final_in(
@@ -298,25 +289,52 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
                 raise RunError(f"{run_dir}: checkpoint says finished but final.json is missing "
                                f"(nor has {rundir.FINAL_HISTORY} a re-test of this budget); "
                                "restore final.json from a copy")
+    except Interrupted as stop:
+        _record(run_dir, prov | _interrupted(run_dir, prov, stop, evolution))
+        raise
     except BaseException as err:
         error = f"{type(err).__name__}: {err}"
-        if not isinstance(err, Exception):  # Ctrl-C, or submitit requeuing a timed-out job
-            error = f"interrupted ({error}); the same command resumes it"
+        if not isinstance(err, Exception):  # SystemExit, or a KeyboardInterrupt from elsewhere
+            error = f"stopped ({error}); the same command resumes it"
         try:
             steps = _steps_done(run_dir)
         except RunDirError:  # the damaged rows are the error itself
             steps = prov.get("steps_done")
-        prov |= {"status": "failed", "error": error, "ended": provenance.now(),
-                 "steps_done": steps}
-        try:
-            rundir.write_provenance(run_dir, prov)
-        except WriteError as also:  # the disk is full: the first error is the one to say
-            log.warning("%s, so it still says the run is running (the same command resumes "
-                        "it)", also)
+        _record(run_dir, prov | {"status": "failed", "error": error, "ended": provenance.now(),
+                                 "steps_done": steps})
         raise
     prov |= {"status": "finished", "ended": provenance.now(), "steps_done": final["steps"]}
     rundir.write_provenance(run_dir, prov)
     return {"status": "finished", "started_as": started_as, "final": final}
+
+
+def _interrupted(run_dir: Path, prov: dict[str, Any], stop: Interrupted,
+                 evolution: Evolution | None) -> dict[str, Any]:
+    """provenance.json's record of a run a stop signal ended: where it continues from (its
+    checkpoint's generation and steps), and the one line saying how."""
+    kept = evolution.kept if evolution is not None else None
+    if kept is None:  # stopped before its checkpoint was read or its first generation was kept
+        kept = (None, prov.get("steps_done") or 0)
+    at = provenance.now()
+    stopped = {"at": at, "signal": stop.signal_name, "requeued": stop.requeued,
+               "generation": kept[0], "steps_done": kept[1], "host": socket.gethostname()}
+    how = ("the job was requeued: it continues from there when it starts again"
+           if stop.requeued else "the same command continues it")
+    where = (f"at generation {kept[0]}, {kept[1]} steps (its checkpoint)"
+             if kept[0] is not None else f"at {kept[1]} steps" if kept[1]
+             else "before its first generation")
+    log.warning("%s: interrupted by %s %s; %s", run_dir, stop.signal_name, where, how)
+    return {"status": "interrupted", "error": None, "ended": at, "steps_done": kept[1],
+            "interruptions": [*prov.get("interruptions", []), stopped]}
+
+
+def _record(run_dir: Path, prov: dict[str, Any]) -> None:
+    """The run's end in provenance.json, on the way out of a run that did not finish."""
+    try:
+        rundir.write_provenance(run_dir, prov)
+    except WriteError as also:  # the disk is full: the first error is the one to say
+        log.warning("%s, so it still says the run is running (the same command resumes "
+                    "it)", also)
 
 
 def _steps_done(run_dir: Path) -> int:
@@ -324,4 +342,4 @@ def _steps_done(run_dir: Path) -> int:
     return steps[-1] if steps else 0
 
 
-__all__ = ["ConfigError", "RunError", "load_source", "run"]
+__all__ = ["ConfigError", "RunElsewhere", "RunError", "load_source", "run"]

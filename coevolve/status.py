@@ -12,28 +12,30 @@ A run is **running** while a process holds its lock. On this host the kernel say
 for a lock taken on another host (a Slurm node), the run counts as running only while it keeps
 writing (a row, its log or its checkpoint within the last `--stale` minutes), so the lock file a
 lost node leaves behind is reported as **interrupted**, like any unfinished run nobody holds.
+A run a stop signal ended says which and where (SIGTERM at 12,345 steps); one whose job was
+requeued (a Slurm time limit) is **requeued** until its job starts again.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import os
 import socket
 import sys
 import time
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from coevolve import rundir
+from coevolve import lock, rundir
 from coevolve.config import NON_RESULT_KEYS
 
-RUNNING, INTERRUPTED, FINISHED, FAILED, DAMAGED, PENDING = (
-    "running", "interrupted", "finished", "failed", "damaged", "pending")
-STATES = (RUNNING, INTERRUPTED, FAILED, DAMAGED, PENDING, FINISHED)
+RUNNING, REQUEUED, INTERRUPTED, FINISHED, FAILED, DAMAGED, PENDING = (
+    "running", "requeued", "interrupted", "finished", "failed", "damaged", "pending")
+STATES = (RUNNING, REQUEUED, INTERRUPTED, FAILED, DAMAGED, PENDING, FINISHED)
+STOPPED = (FINISHED, REQUEUED, INTERRUPTED, FAILED)  # a run nobody runs now
 RECENT = 10  # generations over which the recent speed is measured
 IDENTITY_KEYS = ("robot.name", "condition.name", "seed", "budget.steps", "budget.name")
 
@@ -67,85 +69,41 @@ class RunStatus:
 
 
 # ------------------------------------------------------------------------------------ locks
-def held_locks() -> set[tuple[int, int, int]]:
-    """(major, minor, inode) of every file locked on this host (Linux's /proc/locks)."""
-    try:
-        text = Path("/proc/locks").read_text()
-    except OSError:
-        return set()
-    held = set()
-    for line in text.splitlines():
-        parts = line.split()
-        dev = next((p for p in parts if p.count(":") == 2), None)
-        if dev is None:
-            continue
-        major, minor, inode = dev.split(":")
-        try:
-            held.add((int(major, 16), int(minor, 16), int(inode)))
-        except ValueError:
-            continue
-    return held
-
-
-def _holder_host(text: str) -> str | None:
-    """The host of the runner's lock record `pid N on HOST since T`."""
-    words = text.split()
-    return words[3] if len(words) >= 4 and words[0] == "pid" and words[2] == "on" else None
-
-
 def _last_write(run_dir: Path) -> float:
     names = (rundir.GENERATIONS, rundir.LOG, rundir.CHECKPOINT, rundir.PROVENANCE)
     times = [(run_dir / n).stat().st_mtime for n in names if (run_dir / n).exists()]
     return max(times, default=0.0)
 
 
-def lock_held(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: float,
+def lock_held(run_dir: Path, held: Mapping[lock.FileId, int], stale_seconds: float,
               now: float) -> bool:
     """Whether a live process runs `run_dir` (see the module docstring)."""
-    path = run_dir / rundir.LOCK
     try:
-        st = path.stat()
-        text = path.read_text(errors="replace").strip()
+        if lock.file_id(run_dir / rundir.LOCK) in held:
+            return True
     except OSError:
         return False
-    if (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino) in held:
-        return True
-    host = _holder_host(text)
-    if host is None or host == socket.gethostname():
+    holder = lock.holder(run_dir)
+    if holder is None or holder.host == socket.gethostname():
         return False  # released (the runner empties it), or held here by nobody: stale
     return now - _last_write(run_dir) < stale_seconds
 
 
 # ------------------------------------------------------------------------------------ runs
-def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in config.items():
-        if isinstance(v, dict):
-            out |= _flat(v, f"{prefix}{k}.")
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: float,
+def read_run(run_dir: Path, held: Mapping[lock.FileId, int], stale_seconds: float,
              now: float) -> RunStatus:
-    """One run's status; a damaged file makes it `damaged`, with the reader's one line."""
-    s = RunStatus(Path(run_dir))
-    try:
-        prov = rundir.read_provenance(run_dir) or {}
-        config = prov.get("config") or rundir.read_config(run_dir) or {}
-        gens = rundir.read_generations(run_dir)
-        final = rundir.read_final(run_dir)
-    except rundir.RunDirError as err:
-        s.state, s.error = DAMAGED, str(err)
+    """One run's status: its summary (`rundir.run_summary`), running while a live process holds
+    its lock; a damaged file makes it `damaged`, with the reader's one line."""
+    run = rundir.run_summary(run_dir)
+    s = RunStatus(Path(run_dir), run.robot or "?", run.condition or "?", run.seed,
+                  budget=run.budget)
+    if run.problems:
+        s.state, s.error = DAMAGED, run.problems[0]
         return s
-    s.robot = (config.get("robot") or {}).get("name") or prov.get("robot") or "?"
-    s.condition = (config.get("condition") or {}).get("name") or prov.get("condition") or "?"
-    s.seed = config.get("seed", prov.get("seed"))
-    s.budget = prov.get("budget_steps") or (config.get("budget") or {}).get("steps")
-    s.config = {k: v for k, v in _flat(config).items()
+    s.config = {k: v for k, v in run.flat_config.items()
                 if not k.startswith(NON_RESULT_KEYS) and k not in IDENTITY_KEYS}
-    s.commit = (prov.get("git") or {}).get("commit")
+    s.commit = run.commit
+    gens = run.generations
     if gens is not None and len(gens):
         s.steps = int(gens["steps"].iloc[-1])
         s.best = float(gens["best_post_eval"].iloc[-1])
@@ -157,12 +115,13 @@ def read_run(run_dir: Path, held: set[tuple[int, int, int]], stale_seconds: floa
             s.rate = float(gens["steps_per_second"].iloc[-1])
     if lock_held(run_dir, held, stale_seconds, now):
         s.state = RUNNING
-    elif prov.get("status") == "finished" and final is not None:
-        s.state = FINISHED
-    elif prov.get("status") == "failed":
-        s.state, s.error = FAILED, prov.get("error")
+        s.notes.append(f"run by {lock.holder(run_dir) or 'another process'}")
     else:
-        s.state = INTERRUPTED
+        s.state = {rundir.FINISHED: FINISHED, rundir.FAILED: FAILED}.get(run.state, INTERRUPTED)
+        s.error = run.error
+        if s.state == INTERRUPTED and run.interruption is not None:  # a stop signal's
+            s.notes.append(str(run.stopped))
+            s.state = REQUEUED if run.interruption.get("requeued") else INTERRUPTED
     if s.state != RUNNING:
         s.rate = math.nan
     return s
@@ -172,8 +131,8 @@ def mark_outliers(runs: list[RunStatus]) -> None:
     """Note the runs of another experiment or older code than most runs in the same tree."""
     if not runs:
         return
-    runs = [r for r in runs if r.state != PENDING]
-    commits = Counter(r.commit for r in runs if r.state != DAMAGED)
+    runs = [r for r in runs if r.state not in (PENDING, DAMAGED)]  # a damaged run has no config
+    commits = Counter(r.commit for r in runs)
     usual_commit = commits.most_common(1)[0][0] if commits else None
     for group in _groups(runs).values():
         keys = Counter(tuple(sorted((k, repr(v)) for k, v in r.config.items())) for r in group)
@@ -221,13 +180,12 @@ def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict
 
 
 def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:
-    """A run that stopped (finished, interrupted, or failed: a Ctrl-C'd or requeued job is
-    recorded failed) below the budget its sweep's latest command gives it is still to do: that
-    command extends it (docs/running.md, "Runs that grow")."""
+    """A run that stopped (finished, requeued, interrupted or failed) below the budget its
+    sweep's latest command gives it is still to do: that command extends it (docs/running.md,
+    "Runs that grow")."""
     for r in runs:
         target = budgets.get(r.path.resolve())
-        if (r.state in (FINISHED, INTERRUPTED, FAILED) and target and r.budget
-                and target > r.budget):
+        if r.state in STOPPED and target and r.budget and target > r.budget:
             r.notes.append(f"the sweep extends it from {r.budget:,} to {target:,} steps")
             r.state = PENDING if r.state == FINISHED else r.state
             r.budget = target
@@ -235,7 +193,7 @@ def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:
 
 def collect(dirs: Sequence[str | Path], stale_minutes: float = 15.0) -> list[RunStatus]:
     now = time.time()
-    held = held_locks()
+    held = lock.held()
     found = rundir.find_runs(dirs)
     runs = [read_run(d, held, stale_minutes * 60.0, now) for d in found]
     existing = {d.resolve() for d in found}

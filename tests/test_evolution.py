@@ -9,8 +9,11 @@ Kill-and-resume lives in test_resume.py.
 from __future__ import annotations
 
 import json
+import logging
 import math
+import re
 import shutil
+import statistics
 from pathlib import Path
 
 import numpy as np
@@ -33,15 +36,16 @@ from helpers import (
     variations,
 )
 
-from coevolve.body import ROBOTS, make_body
 from coevolve.brain import Network
 from coevolve.config import plain, settings_from
 from coevolve.evolution import engine
 from coevolve.evolution.engine import Evolution
 from coevolve.evolution.seeds import Purpose, run_stream, seed_for
 from coevolve.records import GENERATION_COLUMNS, VARIATION_COLUMNS, WALL_CLOCK_COLUMNS, RunRecorder
+from coevolve.robots import make_body
 from coevolve.runner import RunError, load_source
 
+ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
 CONDITIONS = ("fixed", "coevolving", "pre_evolved")
 # the columns docs/run-directory.md promises (more may be added)
 CONTRACT_COLUMNS = ("generation", "steps", "fitness_best", "fitness_mean", "fitness_centroid",
@@ -406,6 +410,19 @@ def test_every_episode_counts_and_the_run_stops_after_the_generation_crossing_th
                 for r in short] == [{k: v for k, v in r.items()
                                      if k not in WALL_CLOCK_COLUMNS}
                                     for r in rows[:len(short)]]
+
+
+def test_the_logged_rate_counts_the_steps_simulated_in_its_window(tmp_path, caplog):
+    """The log's steps/s is over the last generations' wall time and the steps simulated in it.
+    The generation whose candidates were computed ahead, and whose post-evaluation then runs
+    alone (the budget is near), used to show all its steps over the post-evaluation's time
+    alone: 44 episodes' steps over 3 episodes' time (issue 20: "152021 steps/s")."""
+    caplog.set_level(logging.INFO, logger="coevolve")
+    run_inprocess(tmp_path / "run", ["robot=walker", "budget.steps=8000", "seed=1"])
+    rates = [float(m.group(1)) for r in caplog.records
+             if (m := re.search(r"\| (\d+) steps/s \|", r.getMessage()))]
+    assert len(rates) == len(generations(tmp_path / "run")) >= 5
+    assert max(rates) < 3 * statistics.median(rates), rates
 
 
 # --------------------------------------------------------------------------- 7. bad input

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from helpers import cli_env
 
+from coevolve import lock, status
 from coevolve.records import WALL_CLOCK_COLUMNS
 
 pytestmark = pytest.mark.slow
@@ -68,9 +69,10 @@ def prov(run_dir: Path) -> dict:
 
 
 def jobs(sweep_dir: Path) -> dict[str, dict]:
-    """This sweep command's job records, by run name."""
+    """The latest sweep command's job records, by run name."""
     out = {}
-    for path in (sweep_dir / ".jobs").glob("*.json"):
+    latest = max((sweep_dir / ".jobs").iterdir())  # .jobs/<start time>-<host>-<pid>/
+    for path in latest.glob("*.json"):
         record = json.loads(path.read_text())
         out[str(Path(record["run"]).relative_to(sweep_dir))] = record
     return out
@@ -209,6 +211,78 @@ def test_pre_evolved_from_a_sweep_and_one_failed_job(smoke, tmp_path):
     assert prov(bad)["status"] == "finished"
 
 
+# ------------------------------------------------------------ two commands on one directory
+def test_a_run_another_process_holds_is_being_run_elsewhere(smoke, tmp_path):
+    """A run whose lock another process holds is not run twice, nor counted as run or failed:
+    the summary says who runs it, the sweep exits 3, and coevolve.status names the same holder.
+    A single run exits 3 with the same line."""
+    sweep_dir = copy_sweep(smoke, tmp_path / "multirun")
+    shutil.rmtree(sweep_dir / "walker" / "fixed" / "seed_1")
+    held = sweep_dir / "walker" / "fixed" / "seed_0"  # as if still running
+    (held / "final.json").unlink()
+    (held / "provenance.json").write_text(json.dumps(prov(held) | {"status": "running"}))
+    with lock.holding(held):  # this process runs it, as another sweep would
+        before = snapshot(held)
+        holder = str(lock.holder(held))
+        proc = sweep(sweep_dir, "robot=walker", "condition=fixed", "seed=0,1")
+        single = coevolve("robot=walker", "condition=fixed", "seed=0", *FAST,
+                          f"hydra.run.dir={held}", cwd=tmp_path)
+        table = status.render(status.collect([sweep_dir]), [sweep_dir])
+    assert proc.returncode == 3, proc.stdout + proc.stderr[-3000:]
+    assert "sweep " in proc.stdout and "2 jobs: 1 ran, 1 being run elsewhere" in proc.stdout
+    (said,) = [line for line in proc.stdout.splitlines() if "ELSEWHERE" in line]
+    assert f"ELSEWHERE walker/fixed/seed_0: being run by {holder}" in said, proc.stdout
+    assert jobs(sweep_dir)["walker/fixed/seed_0"]["status"] == "being run elsewhere"
+    assert snapshot(held) == before  # untouched
+    row = next(line for line in table.splitlines() if line.split()[:3] == ["walker", "fixed", "0"])
+    assert row.split()[3] == "running" and f"run by {holder}" in row, table
+    assert single.returncode == 3
+    assert single.stderr.strip().endswith(f"{held} is being run by {holder}; not starting it "
+                                          "twice"), single.stderr
+
+
+def test_two_sweeps_on_one_directory_each_say_what_they_did(tmp_path):
+    """The same sweep launched again while the first still runs: each run is done once, by one
+    of them; each summary counts its own jobs (ran, already finished, or being run elsewhere by
+    the other), and exits 3 exactly when it found one of its runs being run elsewhere."""
+    sweep_dir = tmp_path / "multirun"
+    grid = ("robot=walker", "condition=fixed", "seed=0,1,2,3", "budget.steps=6000")
+    command = [sys.executable, "-m", "coevolve", "-m", *grid, *FAST[1:],
+               f"hydra.sweep.dir={sweep_dir}"]
+    env = cli_env()
+    first = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (sweep_dir / "walker" / "fixed" / "seed_0" / "provenance.json").exists():
+        assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+        time.sleep(0.05)
+    second = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    outs = [p.communicate(timeout=OUTER_TIMEOUT * 2) for p in (first, second)]
+    outcomes: dict[str, list[str]] = {}
+    for proc, (out, err) in zip((first, second), outs, strict=True):
+        head = next(line for line in out.splitlines() if line.startswith("sweep "))
+        counts = dict(reversed(part.split(" ", 1)) for part in
+                      head.split(": ", 2)[2].split(", "))
+        assert sum(map(int, counts.values())) == 4, head
+        assert set(counts) <= {"ran", "already finished", "being run elsewhere"}, head
+        assert proc.returncode == (3 if "being run elsewhere" in counts else 0), out + err
+        elsewhere = [line for line in out.splitlines() if "ELSEWHERE" in line]
+        assert len(elsewhere) == int(counts.get("being run elsewhere", 0)), out
+    for folder in (sweep_dir / ".jobs").iterdir():  # one folder of records per command
+        for record in folder.glob("*.json"):
+            r = json.loads(record.read_text())
+            outcomes.setdefault(Path(r["run"]).name, []).append(r["status"])
+    assert sorted(outcomes) == [f"seed_{s}" for s in range(4)], outcomes
+    assert any("being run elsewhere" in o for o in outcomes.values()), outcomes
+    for run in run_dirs(sweep_dir):
+        said = outcomes[run.name]
+        assert sorted(said) in (["being run elsewhere", "finished"],
+                                ["already finished", "finished"]), (run, said)  # run once
+        p = prov(run)
+        assert p["status"] == "finished" and p["resumes"] == [], run  # started once, never again
+
+
 def test_directory_holding_another_experiment_is_refused(smoke, tmp_path):
     sweep_dir = copy_sweep(smoke, tmp_path / "multirun")
     run = sweep_dir / "walker" / "fixed" / "seed_0"
@@ -337,6 +411,85 @@ def test_scancelled_slurm_job_fails_the_sweep_instead_of_hanging(slurm, tmp_path
     assert prov(long_run)["status"] == "running"  # resumable by the same command
     short = sweep_dir / "smoke" / "walker" / "fixed" / "seed_0"
     assert prov(short)["status"] == "finished" and (short / "final.json").is_file()
+
+
+# a run of about a minute on the 2-core machines CI runs on; with USR2 25 s before the one-minute
+# limit (Slurm sends it up to 30 s earlier still), a submission computes for 5 to 35 s
+REQUEUED_RUN = ("robot=walker", "condition=fixed", "seed=0", "budget.steps=100000", "es.pairs=5",
+                "evaluation.workers=1")
+
+
+def _release_requeued(slurm) -> None:
+    """Let a requeued job start again now: Slurm holds a requeued job back for two minutes
+    (its BeginTime), which would only make this test long; the requeue itself is Slurm's and
+    submitit's, as on any cluster."""
+    out = slurm.run("squeue", "-h", "-o", "%i %T %r", check=False).stdout
+    for job_id, state, reason in (line.split(None, 2) for line in out.splitlines() if line):
+        if state == "PENDING" and reason.strip() == "BeginTime":
+            slurm.run("scontrol", "update", f"JobId={job_id}", "StartTime=now", check=False)
+
+
+@pytest.mark.slurm
+def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_run(
+        slurm, tmp_path):
+    """A run needing a few minutes under Slurm's one-minute limit: before each time limit
+    Slurm sends USR2 (signal_delay_s), submitit requeues the job, the run records it requeued
+    and stops; the requeued job resumes it from its checkpoint. It ends with the rows of an
+    uninterrupted run; coevolve.status shows it requeued, then running, then finished; the
+    summary counts the requeues."""
+    sweep_dir, reference = tmp_path / "multirun", tmp_path / "reference"
+    run = sweep_dir / "walker" / "fixed" / "seed_0"
+    env = {**slurm.env(), "PYTHONPATH": cli_env()["PYTHONPATH"]}
+    env.pop("HYDRA_FULL_ERROR", None)
+    alone = subprocess.Popen([sys.executable, "-m", "coevolve", *REQUEUED_RUN,
+                              f"hydra.run.dir={reference}"], cwd=tmp_path, env=cli_env(),
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log = tmp_path / "sweep.log"
+    states: list[str] = []  # what coevolve.status said, each change once
+    with log.open("w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "coevolve", "-m", "hydra/launcher=slurm",
+                                 "hydra.launcher.timeout_min=1",
+                                 "hydra.launcher.signal_delay_s=25",
+                                 "hydra.launcher.max_num_timeout=30",
+                                 "hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=1",
+                                 *REQUEUED_RUN, f"hydra.sweep.dir={sweep_dir}"],
+                                cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 900
+            while proc.poll() is None:
+                assert time.monotonic() < deadline, log.read_text()[-3000:]
+                _release_requeued(slurm)
+                if run.is_dir():  # what coevolve.status says of the run (its table's row)
+                    now = status.read_run(run, lock.held(), 900, time.time()).state
+                    if not states or states[-1] != now:
+                        states.append(now)
+                time.sleep(0.5)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            alone.wait(timeout=600)
+    output = log.read_text()
+    assert proc.returncode == 0, output[-3000:] + slurm.log_tails()
+    assert alone.returncode == 0, alone.stderr.read()[-3000:]
+    states.append(status.collect([sweep_dir])[0].state)
+    p = prov(run)
+    stops = p["interruptions"]
+    assert stops, "the run finished within one submission: it is too short for this machine"
+    assert all(s["signal"] == "SIGUSR2" and s["requeued"] for s in stops), stops
+    assert p["status"] == "finished" and len(p["resumes"]) == len(stops)
+    requeues = jobs(sweep_dir)["walker/fixed/seed_0"]["requeues"]
+    assert requeues >= len(stops)  # a USR2 before the run began requeued a job that had no run
+    # requeued, then running again, then finished: in that order
+    order = iter(states)
+    assert all(state in order for state in ("requeued", "running", "finished")), states
+    assert jobs(sweep_dir)["walker/fixed/seed_0"]["status"] == "finished"
+    times = f"{requeues} time{'s' if requeues > 1 else ''}"
+    assert f"1 jobs: 1 resumed; requeued {times} in all" in output, output[-3000:]
+    assert f"REQUEUED walker/fixed/seed_0: {requeues} time(s)" in output
+    assert generations(run) == generations(reference)
+    assert (run / "final.json").read_text() == (reference / "final.json").read_text()
+    for job_log in sweep_dir.glob(".submitit/*/*_log.*"):
+        assert "Traceback" not in job_log.read_text(), job_log
 
 
 def test_a_sweep_stopped_early_still_prints_what_it_knows(smoke, tmp_path):

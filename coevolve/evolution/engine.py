@@ -1,9 +1,9 @@
 """One evolutionary run: OpenAI-ES over the genome, generation by generation, to a step budget.
 
-Per generation (es-network.md §1.2): normaliser statistics, 2B mirrored candidates and the
-centroid (one episode each), the ES update, a post-evaluation of the generation's best (best
-candidate, or the centroid if it scored higher) over fixed episodes, and the best individual so
-far by post-evaluation.
+Per generation (es-network.md §1.2): normaliser statistics, the genes the condition evolves now,
+2B mirrored candidates and the centroid (one episode each), the ES update, a post-evaluation of
+the generation's best (best candidate, or the centroid if it scored higher) over fixed episodes,
+and the best individual so far by post-evaluation.
 Every episode counts toward the budget; the run stops at the end of the generation that crosses it
 and re-tests its best individual on fresh episodes.
 
@@ -15,14 +15,16 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
-from coevolve.body import make_body
+from coevolve import robots
 from coevolve.brain import Network, Normaliser
+from coevolve.evolution.conditions import Condition, condition
 from coevolve.evolution.es import ESSettings, OpenAIES
 from coevolve.evolution.evaluation import (
     EpisodeOutcome,
@@ -33,9 +35,10 @@ from coevolve.evolution.evaluation import (
 from coevolve.evolution.genome import Genome
 from coevolve.evolution.seeds import CENTROID, Purpose, Seeding, chance, run_stream, seed_for
 from coevolve.rundir import CHECKPOINT, read_checkpoint, write_checkpoint
-from coevolve.world import TASKS, Task, WorldSettings
+from coevolve.world import Task, WorldSettings
 
 log = logging.getLogger("coevolve")
+RATE_WINDOW = 10  # generations over which the log's steps/s is measured
 
 
 @dataclass(frozen=True)
@@ -59,15 +62,22 @@ class EvolutionSettings:
     task: Task | None = None  # None: the robot's default task
     body_options: tuple[tuple[str, float], ...] = ()  # the body's variation ranges
     seeding: Seeding = "independent"  # salt the seed with the condition, or share it ("paired")
+    condition_options: tuple[tuple[str, Any], ...] = ()  # the condition's own settings
 
     def __post_init__(self) -> None:
         if self.budget_steps <= 0:
             raise ValueError(f"budget.steps is {self.budget_steps}; it must be > 0")
         if self.workers < 1:
             raise ValueError(f"evaluation.workers is {self.workers}; it must be >= 1")
-        if self.robot not in TASKS:
-            raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(TASKS)}")
+        if self.robot not in robots.ROBOTS:
+            raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(robots.names())}")
         run_stream(self.seed, self.condition, self.seeding)  # refuses an unknown seeding
+        condition(self.condition).configured(dict(self.condition_options))  # and its options
+
+    @property
+    def condition_rules(self) -> Condition:
+        """The run's condition, with its own settings."""
+        return condition(self.condition).configured(dict(self.condition_options))
 
     @property
     def stream(self) -> tuple[int, ...]:
@@ -75,10 +85,11 @@ class EvolutionSettings:
         return run_stream(self.seed, self.condition, self.seeding)
 
 
-def evaluator_spec(s: EvolutionSettings) -> EvaluatorSpec:
-    """What the run's workers build: its robot and world, no camera (they never draw)."""
+def evaluator_spec(s: EvolutionSettings, camera: bool = False) -> EvaluatorSpec:
+    """What a run's episodes are built from: its robot, world and brain; `camera` for a renderer
+    (the run's own workers never draw)."""
     return EvaluatorSpec(s.robot, s.squash, s.world, s.hidden, s.action_noise, s.task,
-                         s.body_options, camera=False)
+                         s.body_options, camera=camera)
 
 
 @dataclass
@@ -129,14 +140,22 @@ class Evolution:
         self.s = settings
         self.state_dir = Path(state_dir)
         self.recorder = recorder
-        body = make_body(settings.robot, settings.squash, **dict(settings.body_options))
-        task = settings.task or TASKS[settings.robot]
+        robot = robots.robot(settings.robot)
+        body = robot.make_body(settings.squash, **dict(settings.body_options))
+        task = settings.task or robot.task
         self.network = Network(task.n_obs, task.n_actions, settings.hidden)
         source = None if settings.source_body is None else np.array(settings.source_body)
-        self.genome = Genome.make(settings.condition, self.network.n_params, body.n_genes, source)
+        self.genome = Genome.make(settings.condition_rules, self.network.n_params, body.n_genes,
+                                  source)
         if source is not None:
             body.check(source)
         self.timings = Timings()
+        # (generation, steps) of the checkpoint on disk, and the state at the end of the last
+        # completed generation
+        self.kept: tuple[int, int] | None = None
+        self._completed: dict[str, np.ndarray] | None = None
+        # (steps simulated, wall seconds) of the last generations, for the log's rate
+        self._recent: deque[tuple[int, float]] = deque(maxlen=RATE_WINDOW)
 
     # ------------------------------------------------------------------------------- state
     def _fresh(self) -> None:
@@ -158,7 +177,8 @@ class Evolution:
         self.wall_offset = 0.0
         self.finished = False
 
-    def _save(self) -> None:
+    def _state(self) -> dict[str, np.ndarray]:
+        """What a checkpoint taken now holds (copies: later generations do not change it)."""
         state: dict[str, np.ndarray] = {f"es_{k}": v for k, v in self.es.state_dict().items()}
         state |= {f"norm_{k}": np.asarray(v) for k, v in self.normaliser.state_dict().items()}
         state |= {f"snap_{k}": v for k, v in self.snapshot.arrays().items()}
@@ -168,8 +188,32 @@ class Evolution:
                   "centroid_snapshot": self.centroid_snapshot,
                   "wall_time": np.array(self.wall_offset + time.monotonic() - self._t0),
                   "finished": np.array(self.finished)}
+        return {k: np.array(v, copy=True) for k, v in state.items()}
+
+    def _save(self) -> None:
+        self._completed = self._state()
+        self._write(self._completed)
+
+    def _write(self, state: dict[str, np.ndarray]) -> None:
         write_checkpoint(self.state_dir, state)
+        self.kept = (int(state["es_generation"]), int(state["steps"]))
         self._last_save = time.monotonic()
+
+    def _keep_completed(self) -> None:
+        """On the way out of a run stopped part-way (a signal, an error): checkpoint its last
+        completed generation, if that is newer than the checkpoint on disk. It is the state a
+        checkpoint at that generation's end would have held (taken there, as the periodic
+        ones are), so a resume from it gives the same rows; the generation in progress is
+        computed again."""
+        state = self._completed
+        if state is None or self.kept == (int(state["es_generation"]), int(state["steps"])):
+            return
+        try:
+            self._write(state)
+        except Exception as err:  # noqa: BLE001 - a full disk: the error that stopped it counts
+            log.warning("the last completed generation could not be checkpointed (%s); the "
+                        "run resumes from its checkpoint before", err)
+            return
 
     def _load(self, a: dict[str, np.ndarray]) -> bool:
         """Take the state of a checkpoint's arrays (KeyError or ValueError if it lacks one)."""
@@ -187,6 +231,7 @@ class Evolution:
         self.centroid_snapshot = a["centroid_snapshot"]
         self.wall_offset = float(a["wall_time"])
         self.finished = bool(a["finished"])
+        self.kept = (self.es.generation, self.steps)
         return True
 
     # --------------------------------------------------------------------------------- run
@@ -210,14 +255,19 @@ class Evolution:
         if self.best is not None:
             self.recorder.best(self.best)
         self._last_save = time.monotonic()
-        with EvaluationPool(evaluator_spec(self.s), self.s.workers) as pool:
-            ahead = None
-            while self.steps < self.s.budget_steps:
-                ahead = self._generation(pool, ahead)
-                if time.monotonic() - self._last_save >= self.s.checkpoint_seconds:
-                    self._save()
-            self._save()
-            result = self._final(pool)
+        try:
+            with EvaluationPool(evaluator_spec(self.s), self.s.workers) as pool:
+                ahead = None
+                while self.steps < self.s.budget_steps:
+                    ahead = self._generation(pool, ahead)
+                    self._completed = self._state()
+                    if time.monotonic() - self._last_save >= self.s.checkpoint_seconds:
+                        self._write(self._completed)
+                self._save()
+                result = self._final(pool)
+        except BaseException:
+            self._keep_completed()
+            raise
         self.finished = True
         self._save()
         return result
@@ -260,6 +310,8 @@ class Evolution:
         """
         t_start = time.monotonic()
         g = self.es.generation
+        if ahead is None:  # the genes this generation evolves (ahead: known to be all of them)
+            self.es.set_mask(self.genome.mask(self.steps))
         t_es = time.perf_counter()
         mean, std = self.normaliser.stats()
         candidates = self.es.ask()
@@ -283,7 +335,8 @@ class Evolution:
         reach = (self.steps + sum(o.steps for o in outcomes)
                  + len(post_tasks) * self.s.world.max_steps)
         ahead = None
-        if reach < self.s.budget_steps and not any(t.collect for t in post_tasks):
+        if (reach < self.s.budget_steps and not any(t.collect for t in post_tasks)
+                and not self.genome.condition.masks_vary):
             next_tasks = self._candidate_tasks(g + 1, *self.normaliser.stats())
             results = pool.map(post_tasks + next_tasks)
             post, ahead = results[: len(post_tasks)], results[len(post_tasks):]
@@ -323,13 +376,24 @@ class Evolution:
         self.timings.generations.append(wall)
         self.timings.es.append(es_seconds)
         self.timings.episode_seconds.append(sum(o.seconds for o in evaluated))
-        eta = (self.s.budget_steps - self.steps) / max(row["steps_per_second"], 1e-9)
+        self._recent.append((sum(o.steps for o in evaluated), wall))
+        rate = self._rate()
+        eta = (self.s.budget_steps - self.steps) / max(rate, 1e-9)
         log.info("gen %d | steps %d/%d (%.0f%%) | best %.2f mean %.2f | post %.2f (best %.2f) "
                  "| %.0f steps/s | ETA %s", g + 1, self.steps, self.s.budget_steps,
                  100 * min(1.0, self.steps / self.s.budget_steps), row["fitness_best"],
-                 row["fitness_mean"], post_eval, self.best.post_eval, row["steps_per_second"],
+                 row["fitness_mean"], post_eval, self.best.post_eval, rate,
                  _duration(max(0.0, eta)))
         return ahead
+
+    def _rate(self) -> float:
+        """Environment steps per second over the last RATE_WINDOW generations, counting the
+        steps simulated in their wall time: episodes computed ahead count in the generation
+        that ran them (a generation whose candidates came ahead simulates only its
+        post-evaluation, and would otherwise show its candidates' steps over that short time)."""
+        steps = sum(n for n, _ in self._recent)
+        seconds = sum(t for _, t in self._recent)
+        return steps / seconds if seconds > 0 else 0.0
 
     def _variation(self) -> None:
         """Every `variation_every` steps: mean |change| of brain and body genes since the last

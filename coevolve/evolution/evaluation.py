@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from coevolve.body import make_body
+from coevolve import robots
 from coevolve.brain import Network, Policy
 from coevolve.world import Simulator, Task, WorldSettings
 
@@ -59,8 +60,10 @@ class Evaluator:
 
     def __init__(self, spec: EvaluatorSpec) -> None:
         self.spec = spec
-        body = make_body(spec.robot, spec.squash, **dict(spec.body_options))
-        self.sim = Simulator(body, spec.world, task=spec.task, camera=spec.camera)
+        # by name: a spawned worker finds the robot in its own registry (entry points)
+        robot = robots.robot(spec.robot)
+        body = robot.make_body(spec.squash, **dict(spec.body_options))
+        self.sim = Simulator(body, spec.world, task=spec.task or robot.task, camera=spec.camera)
         self.network = Network(self.sim.n_obs, self.sim.n_actions, spec.hidden)
 
     def __call__(self, task: EpisodeTask) -> EpisodeOutcome:
@@ -79,9 +82,17 @@ class Evaluator:
 
 _worker: Evaluator | None = None
 
+# Signals meant for the run, not its workers: Ctrl-C reaches the terminal's whole process group,
+# and Slurm sends its time-limit warning (--signal) to every process of a job. The run stops its
+# workers itself; a worker that died of one of these would take its episode with it. SIGTERM
+# still ends a worker, quietly (it is how the pool stops them).
+WORKER_IGNORES = (signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
+
 
 def _init_worker(spec: EvaluatorSpec) -> None:
     global _worker
+    for s in WORKER_IGNORES:
+        signal.signal(s, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _worker = Evaluator(spec)
 
