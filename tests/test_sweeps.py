@@ -373,7 +373,8 @@ def test_submitit_slurm_smoke_sweep(slurm, smoke, tmp_path):
 @pytest.mark.slurm
 def test_scancelled_slurm_job_fails_the_sweep_instead_of_hanging(slurm, tmp_path):
     """Job 0 is short, job 1 runs at paper budget and is cancelled: the sweep ends (non-zero)
-    within the outer timeout, names the cancelled run, and keeps job 0's results."""
+    within the outer timeout, names the cancelled run (scancel sends SIGTERM, so the run records
+    that it was interrupted), and keeps job 0's results."""
     sweep_dir = tmp_path / "multirun"
     env = {k: v for k, v in slurm.env().items() if k != "HYDRA_FULL_ERROR"}
     env["PYTHONPATH"] = cli_env()["PYTHONPATH"]
@@ -407,8 +408,8 @@ def test_scancelled_slurm_job_fails_the_sweep_instead_of_hanging(slurm, tmp_path
     assert rc != 0, output[-3000:]
     assert "CANCELLED" in output, output[-3000:]
     assert "stopped before all its jobs reported" in output
-    assert "NOT FINISHED paper/walker/fixed/seed_0" in output, output[-3000:]
-    assert prov(long_run)["status"] == "running"  # resumable by the same command
+    assert "INTERRUPTED paper/walker/fixed/seed_0" in output, output[-3000:]
+    assert prov(long_run)["status"] == "interrupted"  # resumable by the same command
     short = sweep_dir / "smoke" / "walker" / "fixed" / "seed_0"
     assert prov(short)["status"] == "finished" and (short / "final.json").is_file()
 
