@@ -12,8 +12,9 @@ install: ## create .venv and install coevolve with its dev extra
 	$(PY) -m pip install --quiet --upgrade pip 'setuptools>=77'  # the build requirement, for builds without isolation too
 	$(PY) -m pip install --quiet -e '.[dev]'
 
-test: ## the whole test suite (Slurm tests skip when no local cluster can be started)
-	$(PY) -m pytest -q
+TEST_WORKERS ?= 2
+test: ## the whole test suite on TEST_WORKERS processes (Slurm tests skip when no local cluster can be started)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 lint:
 	$(VENV)/bin/ruff check .

@@ -1,6 +1,9 @@
 """Shared test setup: the suite computes under the same pinned numerics as `python -m coevolve`
 (so in-process results equal command-line ones), and the throw-away local Slurm cluster fixture
-(skips when Slurm is absent)."""
+(skips when Slurm is absent); under pytest-xdist (`make test` runs two workers), which tests
+share a worker."""
+
+import pytest
 
 from coevolve import numerics
 
@@ -14,3 +17,13 @@ def pytest_configure(config) -> None:
         if capture is not None:  # give the new process the terminal, not pytest's capture files
             capture.stop_global_capturing()
         numerics.ensure_pinned()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Group the tests for `--dist loadgroup`: every Slurm test on one worker (one local cluster
+    at a time: a second would compete for the same two cores and its timers), and each other
+    module on one worker (its module-scoped fixtures, often real runs, computed once)."""
+    for item in items:
+        group = "slurm" if item.get_closest_marker("slurm") else item.module.__name__
+        item.add_marker(pytest.mark.xdist_group(group))

@@ -51,11 +51,17 @@ def reference(tmp_path_factory) -> Path:
     return run_dir
 
 
+def as_in_a_terminal() -> None:
+    """SIGINT at its default, as in a terminal's foreground job: a suite started in the
+    background of a script inherits SIGINT ignored, which a run rightly keeps ignoring."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(run_dir: Path, command: list[str]) -> subprocess.Popen[str]:
     """The run in its own process group, its output kept (the test reads what a user saw)."""
     return subprocess.Popen(cli_command(run_dir, command), cwd=Path(__file__).parents[1],
                             env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=as_in_a_terminal)
 
 
 def stop(proc: subprocess.Popen[str], sig: signal.Signals, to_group: bool) -> str:
