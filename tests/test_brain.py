@@ -39,7 +39,7 @@ def test_normc_is_a_function_of_the_generator() -> None:
 
 
 def test_flat_order_matches_reference() -> None:
-    """b_h, b_o, W1 row-major by hidden unit, W2 row-major by output unit (es-network §3.2)."""
+    """b_h, b_o, W1 row-major by hidden unit, W2 row-major by output unit (docs/evolution.md)."""
     n, h, o = 3, 4, 2
     net = Network(n, o, hidden=h)
     p = np.zeros(net.n_params)

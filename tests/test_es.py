@@ -79,7 +79,7 @@ def test_ask_is_mirrored_and_drawn_from_the_generation_seed() -> None:
 
 
 def _adam_step(h: np.ndarray, m: np.ndarray, v: np.ndarray, t: int) -> tuple[np.ndarray, ...]:
-    """Adam as written in es-network §1.5, returns (Δθ, m, v)."""
+    """Adam as docs/evolution.md writes it, returns (Δθ, m, v)."""
     a = ALPHA * math.sqrt(1 - BETA2**t) / (1 - BETA1**t)
     m = BETA1 * m + (1 - BETA1) * h
     v = BETA2 * v + (1 - BETA2) * h * h

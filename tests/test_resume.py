@@ -1,5 +1,6 @@
-"""Resume (DESIGN.md §4): a run SIGKILLed at any moment and started again with the same command
-ends with the same results as if it had never stopped; a finished run started again does nothing.
+"""Resume (docs/evolution.md, Checkpoints and resume): a run SIGKILLed at any moment and started
+again with the same command ends with the same results as if it had never stopped; a finished run
+started again does nothing.
 
 Everything here is a real `python -m coevolve` process (with spawned workers) killed with SIGKILL
 through its process group, exactly as a cluster's OOM killer or a pre-emption would.

@@ -1,4 +1,4 @@
-"""Chains of identical cylinders whose bauplan evolves (paper §5, Table 1; reference §1.4).
+"""Chains of identical cylinders whose bauplan evolves (paper §5, Table 1; docs/bodies.md).
 
 Elements: a torso plus N segments behind it (bbody1..N) and N in front (fbody1..N). Following the
 paper where it is explicit (and the released code is not): every element, torso included, is 0.5 m

@@ -1,4 +1,4 @@
-"""HalfCheetah: 34 genes (reference simulation.md §1.3).
+"""HalfCheetah: 34 genes (docs/bodies.md).
 
 As in the released code, the body is regenerated in global coordinates with every limb a capsule
 drawn from one joint point to the next; the genes scale the radii, the torso and head lengths, the

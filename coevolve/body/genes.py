@@ -54,7 +54,8 @@ def joint_range(
 ) -> tuple[Gene, Gene]:
     """The two limits of a joint, each moving by ±rate of the half-range about the midpoint.
 
-    new_lo = mid - (1 + rate*c) * half and new_hi = mid + (1 + rate*c) * half (reference §1.1).
+    new_lo = mid - (1 + rate*c) * half and new_hi = mid + (1 + rate*c) * half (the released code's
+    `computeXmlParams`, docs/fidelity.md).
     """
     half = (hi - lo) / 2.0
     return (

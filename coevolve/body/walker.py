@@ -1,4 +1,4 @@
-"""Walker2D: 14 genes, both legs share their values (reference simulation.md §1.2).
+"""Walker2D: 14 genes, both legs share their values (docs/bodies.md).
 
 All-zero genes rebuild `pybullet_data/mjcf/walker2d.xml`: same structure, numbers and masses.
 """

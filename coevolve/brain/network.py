@@ -1,6 +1,6 @@
 """The feed-forward controller of Pagliuca & Nolfi: inputs -> 50 tanh units -> linear outputs.
 
-The flat parameter layout is the one of the authors' ``evonet.cpp`` (es-network §3.2) so that a
+The flat parameter layout is the one of the authors' ``evonet.cpp`` (docs/evolution.md) so that a
 genome can be compared with, or converted from, the released code's files:
 
 1. hidden biases ``b_h[0..H-1]``, then output biases ``b_o[0..O-1]``;
@@ -19,7 +19,7 @@ HIDDEN = 50
 """Hidden units of the paper's single hidden layer."""
 
 HIDDEN_ROW_NORM = 1.0
-"""normc: L2 norm of each hidden unit's incoming weight row (es-network §3.3)."""
+"""normc: L2 norm of each hidden unit's incoming weight row (docs/evolution.md)."""
 
 OUTPUT_ROW_NORM = 0.01
 """normc: L2 norm of each (linear) output unit's incoming weight row, so initial actions are ~0."""
@@ -96,7 +96,8 @@ class Network:
         return np.concatenate([b_h, b_o, w1.ravel(), w2.ravel()])
 
     def init_params(self, rng: np.random.Generator) -> np.ndarray:
-        """The "normc" initialisation of Salimans et al., as the released code does it (§3.3).
+        """The "normc" initialisation of Salimans et al., as the released code does it
+        (docs/evolution.md).
 
         Biases are 0; every unit's incoming weights are N(0, 1) rescaled to a fixed L2 norm: 1.0
         into hidden units, 0.01 into the linear outputs (so the first actions are almost only the

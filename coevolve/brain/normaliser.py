@@ -1,4 +1,5 @@
-"""Running observation normaliser of OpenAI-ES ("ObStat", eps 0.01), as in es-network §3.4.
+"""Running observation normaliser of OpenAI-ES ("ObStat", eps 0.01), as the released code's
+``salimans.py`` keeps it (docs/fidelity.md E4).
 
 The paper says "virtual batch normalisation"; the released code, which we follow because the paper
 gives no numbers, keeps running sums of raw observations over the whole run and turns them into a

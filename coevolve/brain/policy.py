@@ -19,7 +19,8 @@ import numpy as np
 from coevolve.brain.network import Network
 
 ACTION_NOISE_STD = 0.01
-"""Std of the Gaussian noise added to every output at every step, in every rollout (§3.1)."""
+"""Std of the Gaussian noise added to every output at every step, in every rollout
+(docs/evolution.md)."""
 
 OBS_CLIP = 5.0
 """Normalised observations are clipped to [-OBS_CLIP, OBS_CLIP] (the reference's CLIP_VALUE)."""

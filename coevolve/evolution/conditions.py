@@ -1,4 +1,4 @@
-"""The conditions: which genes evolve, from which body, under which seed salt (DESIGN.md §3.1:
+"""The conditions: which genes evolve, from which body, under which seed salt (docs/evolution.md:
 conditions differ only in this), registered under a name (entry-point group
 `coevolve.conditions`), the paper's three exactly as a plugin registers its own.
 

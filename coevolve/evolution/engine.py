@@ -1,9 +1,9 @@
 """One evolutionary run: OpenAI-ES over the genome, generation by generation, to a step budget.
 
-Per generation (es-network.md §1.2): normaliser statistics, the genes the condition evolves now,
-2B mirrored candidates and the centroid (one episode each), the ES update, a post-evaluation of
-the generation's best (best candidate, or the centroid if it scored higher) over fixed episodes,
-and the best individual so far by post-evaluation.
+Per generation (docs/evolution.md, One generation): normaliser statistics, the genes the
+condition evolves now, 2B mirrored candidates and the centroid (one episode each), the ES update, a
+post-evaluation of the generation's best (best candidate, or the centroid if it scored higher) over
+fixed episodes, and the best individual so far by post-evaluation.
 Every episode counts toward the budget; the run stops at the end of the generation that crosses it
 and re-tests its best individual on fresh episodes.
 

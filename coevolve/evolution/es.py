@@ -1,15 +1,14 @@
 """OpenAI-ES (Salimans et al. 2017) exactly as Pagliuca & Nolfi's ``salimans.py`` runs it.
 
 An ask/tell component over one flat float64 vector; it knows nothing of robots, episodes or files.
-Per generation (es-network §1): ``pairs`` mirrored perturbations θ ± σε_i, centred-rank fitness
+Per generation (docs/evolution.md): ``pairs`` mirrored perturbations θ ± σε_i, centred-rank fitness
 shaping, the gradient Σ w_i ε_i / (2·pairs) (not divided by σ), weight decay added to the negative
 gradient, and Adam with the bias correction folded into the step size.
 
-Fidelity choices (DESIGN §3): weight decay is L2 by default, the released code's 0.005·θ, chosen
-by the study's decay ablation (docs/fidelity.md E1; ``decay="l1"`` gives the paper's text,
-0.005·sign θ); it applies to every coordinate, as in the code. The
-perturbation noise of generation g is a pure function of (run seed, g), not a continuing stream, so
-a resumed run needs no RNG state.
+Fidelity choices (docs/fidelity.md): weight decay is L2 by default, the released code's 0.005·θ,
+chosen by the study's decay ablation (docs/fidelity.md E1; ``decay="l1"`` gives the paper's text,
+0.005·sign θ); it applies to every coordinate, as in the code. The perturbation noise of generation
+g is a pure function of (run seed, g), not a continuing stream, so a resumed run needs no RNG state.
 """
 
 from __future__ import annotations

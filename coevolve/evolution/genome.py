@@ -1,6 +1,6 @@
 """The genome is one flat vector `[brain | body genes]`; the condition decides which part evolves.
 
-Conditions differ only in this (DESIGN.md §3.1): `fixed` evolves the brain on the hand-designed
+Conditions differ only in this (docs/evolution.md): `fixed` evolves the brain on the hand-designed
 body, `coevolving` evolves both starting from the hand-designed body, `pre_evolved` evolves the
 brain on a body frozen to the genes of a co-evolved individual (coevolve.evolution.conditions).
 """

@@ -1,6 +1,6 @@
 """One episode of one body under one controller: build, observe, act, reward, terminate.
 
-Every episode takes the same path (DESIGN.md §4): an empty world with the reference's parameters
+Every episode takes one path (docs/fidelity.md W2): an empty world with the reference's parameters
 and the plane, the body loaded from its MJCF, its default motors disabled, its joints perturbed.
 An episode is therefore a pure function of (body genes, controller, episode seed), whichever
 episodes ran before it in the process. The empty world is made by removing the last episode's body

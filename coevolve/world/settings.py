@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class WorldSettings:
-    """The numbers of the reference's world (simulation.md §2–§6), one field per rule."""
+    """The numbers of the released code's world (docs/fidelity.md, W1–W20), one field per rule."""
 
     gravity: float = -9.8
     timestep: float = 0.0165  # one control step; the solver splits it into `substeps`
@@ -19,7 +19,7 @@ class WorldSettings:
     max_steps: int = 1000
     joint_perturbation: float = 0.1  # initial joint angles ~ U[-0.1, 0.1] rad
     target_x: float = 1000.0
-    joint_speed_limit: float = 5.0  # compared with 0.1·q̇, i.e. 50 rad/s (reference §4.1)
+    joint_speed_limit: float = 5.0  # compared with 0.1·q̇, i.e. 50 rad/s (docs/fidelity.md W9)
     body_speed_limit: float = 5.0  # m/s, chains' element speeds
     speed_penalty: float = 500.0  # coefficient of (Σ excess / 10)²
     null_torque: bool = True  # torques pushing a joint further into a reached limit are ignored

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Task:
-    """Per-robot rules of the episode (reference simulation.md §2–§5)."""
+    """Per-robot rules of the episode (docs/fidelity.md, World and episode)."""
 
     robot: str
     power: float

@@ -1,4 +1,4 @@
-# HalfCheetah (reference simulation.md §1.3, §3, §5); the paper's termination on head, torso,
+# HalfCheetah (docs/bodies.md; docs/fidelity.md W12, W13); the paper's termination on head, torso,
 # thigh or shin contact (the released code: thighs and shins only -> drop torso from fall_links)
 name: cheetah
 change_rate: 0.2

@@ -1,4 +1,4 @@
-# Walker2D (reference simulation.md §1.2, §3, §5); both feet at power coefficient 30
+# Walker2D (docs/bodies.md; docs/fidelity.md W11, W14); both feet at power coefficient 30
 name: walker
 change_rate: 0.2
 start_lift: 0.0
