@@ -21,7 +21,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.errors import CompactHydraException
 from hydra.experimental.callback import Callback
 from omegaconf import MISSING, DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
+from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
 from coevolve.evolution.es import ESSettings
 from coevolve.world.settings import WorldSettings
@@ -229,7 +229,25 @@ def typed(cfg: DictConfig) -> DictConfig:
 
 
 def validate(cfg: DictConfig) -> None:
-    """Range checks a schema cannot express; one message naming the key and what is allowed."""
+    """Range checks a schema cannot express; one message naming the key and what is allowed.
+    Whatever else goes wrong while checking (a key left at ???, a plugin that does not load, a
+    robot its registry lacks) is a ConfigError too: a refused config is one line and creates
+    nothing."""
+    from coevolve.registry import PluginError
+
+    try:
+        _check_ranges(cfg)
+    except (ConfigError, PluginError) as err:
+        raise ConfigError(str(err)) from None
+    except MissingMandatoryValue as err:
+        raise ConfigError(f"{err.full_key} has no value (???): set it, e.g. "
+                          f"{err.full_key}=...") from None
+    except Exception as err:  # noqa: BLE001 - any of them: one line naming it
+        raise ConfigError(f"the config could not be checked: {type(err).__name__}: {err}") \
+            from None
+
+
+def _check_ranges(cfg: DictConfig) -> None:
     from coevolve import robots  # the registries: load the plugins, so only when validating
     from coevolve.evolution import conditions
 

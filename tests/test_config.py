@@ -74,14 +74,37 @@ def test_budgets(budget, steps):
     (["condition=pre_evolved"], "condition.source"),        # pre-evolved without a source
     (["condition=fixed", "condition.source=x"], "condition.source"),
     (["seed=-1"], "seed"),
+    (["robot.motor_coefs=???"], "robot.motor_coefs"),      # not a ConfigError inside validate
 ])
 def test_bad_override_refused_before_anything_runs(tmp_path, overrides, key):
     run_dir = tmp_path / "run"
     proc = cli(*overrides, f"hydra.run.dir={run_dir}", cwd=tmp_path)
     assert proc.returncode != 0
     assert key in proc.stderr, proc.stderr
-    assert "Traceback" not in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and "UserWarning" not in proc.stderr, proc.stderr
     assert not run_dir.exists(), "a run directory was made for a refused config"
+
+
+def test_any_error_while_checking_a_config_is_one_config_error(monkeypatch):
+    """A robot whose body cannot be built (a plugin's bug), a key left at ???: one ConfigError
+    each, never another exception (Hydra turned those into a warning and made the directory)."""
+    import dataclasses
+
+    from coevolve import robots
+
+    class Broken(robots.WALKER.body):
+        def __init__(self, squash: str = "tanh", change_rate: float = 0.2,
+                     start_lift: float | None = None) -> None:
+            raise RuntimeError("no mesh for the torso")
+
+    cfg = typed(composed("robot=walker"))
+    with monkeypatch.context() as m:
+        m.setattr(robots, "robot", lambda name: dataclasses.replace(robots.WALKER, body=Broken))
+        with pytest.raises(ConfigError, match=r"could not be checked: RuntimeError: no mesh"):
+            validate(cfg)
+    cfg.robot.motor_coefs = "???"
+    with pytest.raises(ConfigError, match=r"robot.motor_coefs has no value \(\?\?\?\)"):
+        validate(cfg)
 
 
 def test_bad_sweep_value_refused_before_the_sweep(tmp_path):
