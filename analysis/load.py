@@ -9,7 +9,7 @@ file, or whose config, provenance and directory name disagree on what it is, is 
 from __future__ import annotations
 
 import json
-from collections.abc import Collection, Iterable, Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,7 +49,7 @@ class Dataset:
     sources: list[Path] = field(default_factory=list)
 
 
-def find_run_dirs(dirs: Iterable[str | Path]) -> list[Path]:
+def find_run_dirs(dirs: rundir.Dirs) -> list[Path]:
     """Every run directory under `dirs` (`coevolve.rundir.find_runs`)."""
     return rundir.find_runs(dirs)
 
@@ -176,10 +176,11 @@ def _tidy(frames: list[tuple[int, pd.DataFrame]], runs: pd.DataFrame, extra: lis
     return pd.concat([keys[KEY_COLUMNS], body, keys[extra]], axis=1)
 
 
-def load(dirs: Iterable[str | Path], milestone: float | None = None) -> Dataset:
-    """Load every run under `dirs` (all statuses; use `select` for the statistics' subset);
-    with `milestone`, each run as it stood when it finished that budget."""
-    dirs = [Path(d) for d in dirs]
+def load(dirs: rundir.Dirs, milestone: float | None = None) -> Dataset:
+    """Load every run under `dirs` (a directory, or a list of them; all statuses: use `select`
+    for the statistics' subset); with `milestone`, each run as it stood when it finished that
+    budget."""
+    dirs = rundir.as_dirs(dirs)
     problems: list[str] = []
     rows, cfgs, gen_frames, var_frames = [], [], [], []
     for run_id, path in enumerate(find_run_dirs(dirs)):

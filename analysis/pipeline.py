@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from coevolve import rundir
 
 from . import grid as grid_mod
 from . import stats
@@ -106,7 +107,7 @@ def draw_figures(ctx: Context, out: Path) -> list[FigureResult]:
 
 
 def analyse(
-    dirs: Iterable[str | Path], out: str | Path = "figures", options: Options | None = None
+    dirs: rundir.Dirs, out: str | Path = "figures", options: Options | None = None
 ) -> tuple[Context, list[FigureResult], Path]:
     """Load `dirs`, compute everything, write figures, tables and `report.md` into `out`."""
     from .report import write_report

@@ -54,7 +54,7 @@ class MovedOn(RuntimeError):
     """Runs have a newer best individual than the milestone asked for (extended since)."""
 
 
-def analysed_runs(dirs: Sequence[str | Path], milestone: float | None = None
+def analysed_runs(dirs: rundir.Dirs, milestone: float | None = None
                   ) -> tuple[pd.DataFrame, dict[str, Run]]:
     """Every finished run (with `milestone`: as it stood then, its best individual and re-test
     of then, kept under milestones/ when it was extended since), by path."""

@@ -61,12 +61,12 @@ def machine() -> dict[str, Any]:
             "command": list(getattr(sys, "orig_argv", [sys.executable, *sys.argv]))}
 
 
-def find_runs(paths: list[Path]) -> list[Path]:
-    """Every run directory under `paths`, resolved, sorted."""
+def find_runs(paths: rundir.Dirs) -> list[Path]:
+    """Every run directory under `paths` (a directory or several), resolved, sorted."""
     return sorted({p.resolve() for p in rundir.find_runs(paths)})
 
 
-def review(paths: list[Path]) -> tuple[list[dict[str, Any]], dict[str, list[Any]], list[str]]:
+def review(paths: rundir.Dirs) -> tuple[list[dict[str, Any]], dict[str, list[Any]], list[str]]:
     """(one row per run, config keys that differ between runs -> values, warnings). On each
     run's summary, the review's own rule: a run resumed under other code counts every code
     version it computed under."""

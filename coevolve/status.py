@@ -191,7 +191,10 @@ def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:
             r.budget = target
 
 
-def collect(dirs: Sequence[str | Path], stale_minutes: float = 15.0) -> list[RunStatus]:
+def collect(dirs: rundir.Dirs, stale_minutes: float = 15.0) -> list[RunStatus]:
+    """Every run under `dirs` (a directory or several), and the jobs of their sweeps' latest
+    commands not started yet."""
+    dirs = rundir.as_dirs(dirs)
     now = time.time()
     held = lock.held()
     found = rundir.find_runs(dirs)
@@ -224,10 +227,10 @@ def _pct(done: int, budget: int | None) -> str:
     return f"{100 * min(1.0, done / budget):5.1f}%" if budget else "    ?"
 
 
-def render(runs: list[RunStatus], dirs: Sequence[str | Path]) -> str:
+def render(runs: list[RunStatus], dirs: rundir.Dirs) -> str:
     """The status table, the totals and the campaign's projected end."""
     if not runs:
-        return "no runs under " + ", ".join(map(str, dirs))
+        return "no runs under " + ", ".join(map(str, rundir.as_dirs(dirs)))
     lines = [f"{'robot':8} {'condition':11} {'seed':>4}  {'state':11} {'steps':>11} "
              f"{'budget':>11} {'done':>6}  {'best':>9} {'steps/s':>8} {'ETA':>10}  notes"]
     for r in runs:

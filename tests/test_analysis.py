@@ -365,6 +365,19 @@ def test_identity_falls_back_to_provenance_and_missing_dir_is_an_error(tmp_path)
         load.load([tmp_path / "nope"])
 
 
+def test_one_directory_is_taken_as_a_str_or_a_path(mixed_sweep):
+    """load("results/study") used to walk the string's characters ("t does not exist")."""
+    from coevolve import provenance, status
+
+    runs = load.load([mixed_sweep]).runs
+    for one in (str(mixed_sweep), mixed_sweep):
+        assert load.load(one).runs["path"].tolist() == runs["path"].tolist()
+        assert len(load.find_run_dirs(one)) == len(runs) == len(status.collect(one))
+        assert len(provenance.review(one)[0]) == len(runs)
+    with pytest.raises(FileNotFoundError, match="nope does not exist"):
+        load.load(str(mixed_sweep / "nope"))
+
+
 # --------------------------------------------------------------------------- figures and report
 
 

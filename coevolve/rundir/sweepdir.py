@@ -23,17 +23,26 @@ from coevolve.rundir.names import (
 from coevolve.rundir.readers import read_json, read_yaml
 from coevolve.rundir.writers import write_json, writing
 
+Dirs = str | os.PathLike[str] | Iterable[str | os.PathLike[str]]
 
-def find_runs(dirs: Iterable[str | Path]) -> list[Path]:
-    """Every run directory under `dirs` (holding generations.csv or provenance.json), once.
+
+def as_dirs(dirs: Dirs) -> list[Path]:
+    """`dirs` as a list of paths, whether it is one directory (a str or Path) or several."""
+    if isinstance(dirs, str | os.PathLike):
+        return [Path(dirs)]
+    return [Path(d) for d in dirs]
+
+
+def find_runs(dirs: Dirs) -> list[Path]:
+    """Every run directory under `dirs` (one directory or several: `as_dirs`) holding
+    generations.csv or provenance.json, once.
 
     Recursive, because sweeps nest (`<sweep>/<robot>/<condition>/seed_<n>`) and single runs
     don't; hidden directories (.hydra, .jobs) are skipped and a run's own subdirectories are
     not searched."""
     seen: set[Path] = set()
     found: list[Path] = []
-    for top in dirs:
-        top = Path(top)
+    for top in as_dirs(dirs):
         if not top.is_dir():
             raise FileNotFoundError(f"{top} does not exist or is not a directory")
         for root, subdirs, files in os.walk(top):
@@ -135,5 +144,5 @@ def read_jobs(sweep_dir: Path, command: str | None) -> tuple[list[dict[str, Any]
     return sorted(records, key=lambda r: r.get("job", 0)), problems
 
 
-__all__ = ["find_runs", "locked_dirs", "open_jobs", "read_jobs", "read_sweep_task",
-           "write_job"]
+__all__ = ["Dirs", "as_dirs", "find_runs", "locked_dirs", "open_jobs", "read_jobs",
+           "read_sweep_task", "write_job"]
