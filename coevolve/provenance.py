@@ -7,10 +7,12 @@ review command over run or sweep directories.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import functools
 import importlib.metadata
 import json
+import os
 import platform
 import socket
 import subprocess
@@ -56,9 +58,33 @@ def packages() -> dict[str, str | None]:
     return versions
 
 
+# set by a sweep for its jobs: the command the user typed, as JSON
+SWEEP_ARGV = "COEVOLVE_SWEEP_ARGV"
+
+
+def command() -> list[str]:
+    """The command the user typed: for a sweep's job, the sweep's (a launcher's worker process,
+    joblib's loky or submitit's, has an argv of its own), else this process's."""
+    sweep = os.environ.get(SWEEP_ARGV)
+    if sweep:
+        with contextlib.suppress(ValueError):
+            return [str(a) for a in json.loads(sweep)]
+    return list(getattr(sys, "orig_argv", [sys.executable, *sys.argv]))
+
+
+def cpu_model() -> str:
+    """The CPU's model name (results do not depend on it, by design: the record lets anyone
+    check that claim)."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
 def machine() -> dict[str, Any]:
-    return {"platform": platform.platform(), "host": socket.gethostname(),
-            "command": list(getattr(sys, "orig_argv", [sys.executable, *sys.argv]))}
+    return {"platform": platform.platform(), "host": socket.gethostname(), "cpu": cpu_model(),
+            "command": command()}
 
 
 def find_runs(paths: rundir.Dirs) -> list[Path]:

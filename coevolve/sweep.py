@@ -12,6 +12,7 @@ which its jobs inherit), so two commands on one directory each report their own 
 from __future__ import annotations
 
 import atexit
+import json
 import logging
 import os
 import socket
@@ -198,6 +199,9 @@ class SweepSummary(Callback):
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         refuse_locked_parents(config)
+        # every job records the command typed, wherever the launcher runs it (joblib's loky
+        # workers and submitit's jobs inherit the environment; their own argv is not it)
+        os.environ[provenance.SWEEP_ARGV] = json.dumps(provenance.command())
         self.sweep_dir = Path(config.hydra.sweep.dir)
         # this command's own job records, whatever other command runs on the same directory
         self.command = f"{time.strftime('%Y%m%dT%H%M%S')}-{socket.gethostname()}-{os.getpid()}"
@@ -231,6 +235,7 @@ class SweepSummary(Callback):
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
         self.sweep_dir = None
+        os.environ.pop(provenance.SWEEP_ARGV, None)  # a later run of this process is not a job
         text, code = summarise(sweep_dir, _jobs(sweep_dir, self.command))
         print(text, flush=True)
         if code:

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from helpers import cli_env
 
-from coevolve import lock, status
+from coevolve import lock, provenance, status
 from coevolve.records import WALL_CLOCK_COLUMNS
 
 pytestmark = pytest.mark.slow
@@ -319,14 +319,18 @@ def test_repeat_a_run_from_its_saved_config(smoke, tmp_path):
 def test_joblib_launcher(smoke, tmp_path):
     """Two runs at once; evaluation.workers defaults to the cores each may use."""
     sweep_dir = tmp_path / "multirun"
-    proc = coevolve("-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "robot=walker",
-                    "condition=fixed,coevolving", "seed=0", "budget=smoke", "es.pairs=5",
-                    f"hydra.sweep.dir={sweep_dir}", cwd=tmp_path)
+    args = ("-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "robot=walker",
+            "condition=fixed,coevolving", "seed=0", "budget=smoke", "es.pairs=5",
+            f"hydra.sweep.dir={sweep_dir}")
+    proc = coevolve(*args, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 jobs: 2 ran" in proc.stdout
     cores = len(os.sched_getaffinity(0))
     for d in run_dirs(sweep_dir):
         assert prov(d)["status"] == "finished"
+        # the command typed, not the loky worker's argv; and the CPU it ran on
+        assert prov(d)["command"] == [sys.executable, "-m", "coevolve", *args]
+        assert prov(d)["cpu"] and prov(d)["cpu"] == provenance.cpu_model()
         assert prov(d)["config"]["evaluation"]["workers"] == max(1, cores // 2)
         reference = smoke / d.relative_to(sweep_dir)
         assert generations(d) == generations(reference)  # workers never change results
