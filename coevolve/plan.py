@@ -147,11 +147,11 @@ def _rows(header: Sequence[str], rows: list[Sequence[str]]) -> list[str]:
 def report(sweeps: Sequence[Sweep], speeds: Throughput, cores: int) -> str:
     """The plan as text: per sweep and robot, then the campaign; with its assumptions."""
     robots = list(dict.fromkeys(j.robot for s in sweeps for j in s.jobs))
-    lines = [f"throughput: {speeds.source}", ""]
+    lines = [f"throughput: {speeds.source}", *(f"warning: {w}" for w in speeds.warnings), ""]
     lines += _rows(["per core", f"steps/s, {throughput.LONG}-step episodes",
-                    f"steps/s, {throughput.SHORT}-step episodes"],
+                    f"steps/s, {throughput.EARLY}-step episodes"],
                    [[r, f"{speeds.speeds[r].steps_per_second(throughput.LONG):,.0f}",
-                     f"{speeds.speeds[r].steps_per_second(throughput.SHORT):,.0f}"]
+                     f"{speeds.speeds[r].steps_per_second(throughput.EARLY):,.0f}"]
                     for r in robots])
     total_runs = total_steps = 0
     total_core_s = total_wall = 0.0

@@ -5,19 +5,22 @@ An episode costs `episode_seconds + steps × step_seconds` on one core: a fixed 
 the body, setting up the policy: what makes the short episodes of early evolution slow per step)
 and a part per step (PyBullet's `stepSimulation`, contacts, the network). Two sources:
 
-- **calibration** (the default): real episodes through the `Evaluator` evolution's workers use,
-  with a random brain and the robot's fall rules off, so every episode runs the length asked; the
-  two figures are fitted from episodes of 100 and 1000 steps of three random brains, each from
-  the same start at both lengths, timed in CPU seconds of this process (a core's work, whatever
-  else the machine runs meanwhile). The bodies lie on the ground after falling: more contacts than
-  a walking walker or cheetah has, so their figures err on the slow side (a chain always lies on
-  the ground, as it walks). About 10 s for the four robots, cached (in `$XDG_CACHE_HOME/coevolve`,
-  else `~/.cache/coevolve`) and measured again when the machine, the packages or the episode code
-  change;
+- **calibration** (the default): real episodes through the `Evaluator` a run's workers build
+  (`engine.evaluator_spec`), with a random brain and the robot's fall rules off, so every
+  episode runs the length asked; the two figures are fitted from episodes of 10 and 1000 steps of
+  three random brains, each with a body of its own (so every episode builds its body, as a
+  co-evolving run's do) and each from the same start at both lengths, timed in CPU seconds of
+  this process. The bodies lie on the ground after falling: more contacts than a walking walker
+  or cheetah has, so their figures err on the slow side (a chain always lies on the ground, as
+  it walks). About 10 s for the four robots, cached (in `$XDG_CACHE_HOME/coevolve`, else
+  `~/.cache/coevolve`) and measured again when the machine, the packages or the episode code
+  change. A core shared with other work runs slower even in CPU seconds (about twice, on a 2-core
+  machine with nine busy processes), so a calibration made on a busy machine, or whose repeats
+  disagree, or whose fixed part came out negative (timing noise), is said to be skewed, with
+  why, and not cached;
 - **bench.json** (`make bench`): `env_steps_per_s_<robot>` (our episode loop, random actions, no
   network) and `rebuild_ms_<robot>`; a little optimistic, as it leaves the network out.
 """
-
 from __future__ import annotations
 
 import dataclasses
@@ -35,11 +38,14 @@ from typing import Any
 
 import numpy as np
 
-from coevolve.provenance import now
+from coevolve.provenance import cpu_model, now
 from coevolve.rundir import write_json
 
-SHORT, LONG = 100, 1000  # episode lengths of the calibration: early evolution, the steady state
-BODIES = 3  # random brains (and start states) timed at both lengths
+SHORT, LONG = 10, 1000  # episode lengths of the calibration: its fixed part, the steady state
+EARLY = 100  # an episode of early evolution: the plan's speeds are said at it and at LONG
+BODIES = 3  # random brains (and bodies, and start states) timed at both lengths
+METHOD = 2  # of the calibration; a cache measured by another one is measured again
+SPREAD = 1.5  # repeats whose per-step costs differ more than this many times: timing noise
 CACHE_NAME = "throughput.json"
 # the code an episode runs: a change to any of it may change the speed
 EPISODE_CODE = ("world", "brain", "body", "evolution/evaluation.py")
@@ -63,26 +69,31 @@ class Throughput:
 
     speeds: dict[str, Speed]
     source: str  # e.g. "calibrated on this machine (host, cpu) at ...; cached in ..."
+    warnings: tuple[str, ...] = ()  # why the speeds may not be this machine's
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The speeds measured, and why they may be skewed (nothing: they are this machine's)."""
+
+    speeds: dict[str, Speed]
+    skew: tuple[str, ...] = ()
+
+
+def _line(short: float, long: float, short_steps: int, long_steps: int) -> tuple[float, float]:
+    """(fixed part, per step) of the line through (short_steps, short s), (long_steps, long s)."""
+    step = (long - short) / (long_steps - short_steps)
+    return short - step * short_steps, step
 
 
 def fit(short: float, long: float, short_steps: int = SHORT, long_steps: int = LONG) -> Speed:
     """The line through (short_steps, short s) and (long_steps, long s); a negative fixed part
     (timing noise) is taken as zero."""
-    step = (long - short) / (long_steps - short_steps)
-    return Speed(max(0.0, short - step * short_steps), step)
+    fixed, step = _line(short, long, short_steps, long_steps)
+    return Speed(max(0.0, fixed), step)
 
 
 # ------------------------------------------------------------------------------- calibration
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _code_hash() -> str:
     root = Path(__file__).resolve().parent
     files: list[Path] = []
@@ -98,8 +109,8 @@ def _code_hash() -> str:
 def machine_key() -> dict[str, str]:
     """What a cached calibration holds for: the machine, the packages and the episode code."""
     versions = {name: importlib.metadata.version(name) for name in ("numpy", "pybullet")}
-    return {"host": socket.gethostname(), "cpu": _cpu(), "python": platform.python_version(),
-            **versions, "episode_code": _code_hash()}
+    return {"host": socket.gethostname(), "cpu": cpu_model(), "python": platform.python_version(),
+            **versions, "episode_code": _code_hash(), "method": METHOD}
 
 
 def cache_path() -> Path:
@@ -107,30 +118,32 @@ def cache_path() -> Path:
     return Path(base) / "coevolve" / CACHE_NAME
 
 
-def _episode_seconds(robot: str, lengths: Sequence[int], bodies: int) -> list[float]:
-    """Mean CPU time of real episodes of exactly each of `lengths` steps on one core, over
-    `bodies` random brains and start states. Each brain runs each length from the same start,
-    so the shorter episode is the start of the longer one and their difference is the cost of
-    the steps between (a fallen body's contacts differ from brain to brain, not between them)."""
+def _episode_seconds(robot: str, lengths: Sequence[int], bodies: int) -> np.ndarray:
+    """CPU seconds of real episodes of exactly each of `lengths` steps on one core (a row per
+    random brain, a column per length). Each brain has a body of its own and runs each length
+    from the same start, so the shorter episode is the start of the longer one and their
+    difference is the cost of the steps between (a fallen body's contacts differ from brain to
+    brain, not between them)."""
     from coevolve.brain import Network
-    from coevolve.config import BrainConfig
-    from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
+    from coevolve.evolution.engine import EvolutionSettings, evaluator_spec
+    from coevolve.evolution.evaluation import EpisodeTask, Evaluator
     from coevolve.robots import robot as registered
     from coevolve.world import WorldSettings
 
     # the fall rules off: a random brain falls at once, and the episode must run its length
     task = dataclasses.replace(registered(robot).task, fall_links=(), min_height=None,
                                max_pitch=None)
-    brain_cfg = BrainConfig()
-    evaluators = [Evaluator(EvaluatorSpec(robot, "tanh", WorldSettings(max_steps=n),
-                                          brain_cfg.hidden, brain_cfg.action_noise, task))
-                  for n in lengths]
+    settings = [EvolutionSettings(robot, "coevolving", 0, 1, world=WorldSettings(max_steps=n),
+                                  task=task) for n in lengths]
+    evaluators = [Evaluator(evaluator_spec(s)) for s in settings]
     try:
-        network = Network(task.n_obs, task.n_actions, brain_cfg.hidden)
-        body, mean, std = evaluators[0].sim.body.zeros(), np.zeros(task.n_obs), np.ones(task.n_obs)
-        totals = [0.0] * len(lengths)
+        network = Network(task.n_obs, task.n_actions, settings[0].hidden)
+        n_genes = len(evaluators[0].sim.body.zeros())
+        mean, std = np.zeros(task.n_obs), np.ones(task.n_obs)
+        seconds = np.zeros((bodies, len(lengths)))
         for b in range(-1, bodies):  # b = -1 warms up (imports, first build), not counted
-            brain = network.init_params(np.random.default_rng(b + 1))
+            rng = np.random.default_rng(b + 1)
+            brain, body = network.init_params(rng), rng.uniform(-0.5, 0.5, n_genes)
             seeds = np.random.SeedSequence([b + 1]), np.random.SeedSequence([b + 1, 1])
             for i, (steps, evaluator) in enumerate(zip(lengths, evaluators, strict=True)):
                 cpu = time.process_time()
@@ -140,18 +153,44 @@ def _episode_seconds(robot: str, lengths: Sequence[int], bodies: int) -> list[fl
                     raise RuntimeError(f"calibration episode of {robot} ran {out.steps} steps, "
                                        f"not {steps}")
                 if b >= 0:
-                    totals[i] += cpu / bodies
-        return totals
+                    seconds[b, i] = cpu
+        return seconds
     finally:
         for evaluator in evaluators:
             evaluator.close()
 
 
+def skew(robot: str, seconds: np.ndarray, short: int, long: int) -> list[str]:
+    """Why one robot's calibration (`_episode_seconds` at `short` and `long`) is timing noise
+    rather than this machine's speed: repeats that disagree, or a fixed part below zero."""
+    out = []
+    per_step = (seconds[:, 1] - seconds[:, 0]) / (long - short)
+    if per_step.min() <= 0 or per_step.max() / per_step.min() > SPREAD:
+        out.append(f"{robot}: the per-step costs of its {len(per_step)} repeats differ "
+                   f"({', '.join(f'{1e6 * s:.0f}' for s in per_step)} µs)")
+    if _line(*seconds.mean(axis=0), short, long)[0] < 0:
+        out.append(f"{robot}: its fixed per-episode cost came out below zero (taken as 0, so "
+                   f"every episode length would get the same speed)")
+    return out
+
+
+def busy() -> list[str]:
+    """A machine busier than its cores (1-minute load average): every core shared, slower."""
+    load, cores = os.getloadavg()[0], os.cpu_count() or 1
+    return [f"the machine was busy (load average {load:.1f} on {cores} cores)"] \
+        if load > cores else []
+
+
 def calibrate(robots: Iterable[str], short: int = SHORT, long: int = LONG,
-              bodies: int = BODIES) -> dict[str, Speed]:
-    """Measure each robot's `Speed` on this machine, one core, with the episode code runs use."""
-    return {robot: fit(*_episode_seconds(robot, (short, long), bodies), short, long)
-            for robot in robots}
+              bodies: int = BODIES) -> Calibration:
+    """Measure each robot's `Speed` on this machine, one core, with the episode code runs use,
+    and say whether the measure is skewed."""
+    speeds, skewed = {}, []
+    for robot in robots:
+        seconds = _episode_seconds(robot, (short, long), bodies)
+        speeds[robot] = fit(*seconds.mean(axis=0), short, long)
+        skewed += skew(robot, seconds, short, long)
+    return Calibration(speeds, tuple(busy() + skewed))
 
 
 def cached(robots: Iterable[str], recalibrate: bool = False,
@@ -170,19 +209,27 @@ def cached(robots: Iterable[str], recalibrate: bool = False,
         data = {"key": key, "robots": {}}
     robots = list(dict.fromkeys(robots))
     missing = [r for r in robots if r not in data["robots"]]
+    warnings: tuple[str, ...] = ()
     if missing:
         print(f"plan: calibrating {', '.join(missing)} on this machine (one core, about "
               f"{3 * len(missing)} s)...", flush=True)
-        for robot, speed in calibrate(missing).items():
+        measured = calibrate(missing)
+        for robot, speed in measured.speeds.items():
             data["robots"][robot] = dataclasses.asdict(speed) | {"measured": now()}
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_json(path, data)
+        if measured.skew:  # kept for this plan only: the next one measures again
+            warnings = (f"the calibration looks skewed, so it is not cached: "
+                        f"{'; '.join(measured.skew)}; plan again on a quieter machine, or "
+                        "take the figures of make bench (--bench bench.json)",)
+        else:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_json(path, data)
     speeds = {r: Speed(data["robots"][r]["episode_seconds"], data["robots"][r]["step_seconds"])
               for r in robots}
     when = min(data["robots"][r]["measured"] for r in robots) if robots else "-"
+    kept = "not cached" if warnings else f"cached in {path} (--calibrate measures again)"
     source = (f"calibrated on this machine ({key['host']}, {key['cpu']}), one core, at {when}; "
-              f"cached in {path} (--calibrate measures again)")
-    return Throughput(speeds, source)
+              f"{kept}")
+    return Throughput(speeds, source, warnings)
 
 
 def from_bench(path: Path, robots: Iterable[str]) -> Throughput:
@@ -200,5 +247,5 @@ def from_bench(path: Path, robots: Iterable[str]) -> Throughput:
                               "episode loop without the network, so a little optimistic")
 
 
-__all__ = ["LONG", "SHORT", "Speed", "Throughput", "cached", "calibrate", "fit", "from_bench",
-           "machine_key"]
+__all__ = ["EARLY", "LONG", "SHORT", "Calibration", "Speed", "Throughput", "busy", "cached",
+           "calibrate", "fit", "from_bench", "machine_key", "skew"]

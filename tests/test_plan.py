@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 
+import numpy as np
 import pytest
 from helpers import PYTHON, ROOT, cli_env
 
@@ -51,7 +52,7 @@ def test_speed_model_and_the_fit_through_two_lengths():
     assert speed.step_seconds == pytest.approx(0.001)
     assert speed.episode_seconds == pytest.approx(0.1)
     assert speed.steps_per_second(1000) == pytest.approx(1000 / 1.1)
-    assert throughput.fit(0.1, 1.0).episode_seconds == 0.0  # noise below zero: no fixed part
+    assert throughput.fit(0.1, 1.0, 100, 1000).episode_seconds == 0.0  # below 0: no fixed part
 
 
 def test_sweep_jobs_compose_each_job_as_the_sweep_would():
@@ -133,8 +134,31 @@ def test_throughput_from_bench_json(tmp_path, capsys):
 
 
 def test_calibration_measures_real_episodes():
-    speed = throughput.calibrate(["chain7"], short=5, long=25, bodies=1)["chain7"]
+    speed = throughput.calibrate(["chain7"], short=5, long=25, bodies=1).speeds["chain7"]
     assert 1e-6 < speed.step_seconds < 0.1 and speed.episode_seconds >= 0
+
+
+def test_a_skewed_calibration_is_said_and_not_cached(tmp_path, monkeypatch, capsys):
+    """On a busy machine the fixed part came out 0 (clipped), the 10- and 1000-step columns were
+    the same, and it was cached with no warning."""
+    # CPU seconds at 10 and 1000 steps of three random brains (rows)
+    noisy = np.array([[0.004, 0.5], [0.004, 0.9], [0.006, 0.4]])  # repeats ×2.3 apart
+    clipped = np.array([[0.001, 0.5], [0.0011, 0.5], [0.0009, 0.5]])  # fixed part below 0
+    steady = np.array([[0.0032, 0.203], [0.003, 0.2], [0.0031, 0.21]])
+    monkeypatch.setattr(throughput.os, "getloadavg", lambda: (0.5, 0.5, 0.5))
+    for seconds, why in ((noisy, "repeats differ"), (clipped, "came out below zero")):
+        monkeypatch.setattr(throughput, "_episode_seconds", lambda *a, s=seconds: s)
+        path = tmp_path / why / "throughput.json"
+        speeds = throughput.cached(["walker"], path=path)
+        assert any(why in w and "not cached" in w for w in speeds.warnings), speeds.warnings
+        assert "not cached" in speeds.source and not path.exists()
+        assert any(line.startswith("warning: the calibration looks skewed")
+                   for line in plan.report([], speeds, 2).splitlines())
+    monkeypatch.setattr(throughput, "_episode_seconds", lambda *a: steady)
+    assert throughput.calibrate(["walker"]).skew == ()
+    monkeypatch.setattr(throughput.os, "getloadavg", lambda: (9.2, 9.0, 9.1))
+    busy = throughput.cached(["walker"], path=tmp_path / "busy.json")
+    assert "load average 9.2 on" in busy.warnings[0] and not (tmp_path / "busy.json").exists()
 
 
 def test_calibration_is_cached_per_machine_and_code(tmp_path, monkeypatch):
@@ -142,7 +166,7 @@ def test_calibration_is_cached_per_machine_and_code(tmp_path, monkeypatch):
 
     def fake(robots):
         calls.append(list(robots))
-        return {r: Speed(0.001, 0.0002) for r in robots}
+        return throughput.Calibration({r: Speed(0.001, 0.0002) for r in robots})
 
     monkeypatch.setattr(throughput, "calibrate", fake)
     path = tmp_path / "throughput.json"
