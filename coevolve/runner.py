@@ -20,6 +20,7 @@ from coevolve import lock, numerics, provenance, rundir, tracking
 from coevolve.config import NON_RESULT_KEYS, ConfigError, plain, settings_from, validate
 from coevolve.evolution import conditions
 from coevolve.evolution.engine import Evolution
+from coevolve.evolution.evaluation import WorkerError
 from coevolve.records import RunRecorder
 from coevolve.robots import PAPER_BODY_KEYS
 from coevolve.rundir import HydraRecord, RunDirError, WriteError
@@ -175,7 +176,7 @@ def run(cfg: DictConfig, run_dir: Path, overrides: list[str] | None = None,
     resolved = plain(cfg)
     try:
         return _decide(resolved, run_dir, list(overrides or []), hydra)
-    except RunDirError as err:  # a damaged file of the run directory: one line, named
+    except (RunDirError, WorkerError) as err:  # a damaged file, workers that cannot run: one line
         raise RunError(str(err)) from None
     except WriteError as err:
         raise RunError(f"{err}; free space (or make it writable), then run the same command "

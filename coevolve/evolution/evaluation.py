@@ -10,8 +10,9 @@ import multiprocessing as mp
 import os
 import signal
 import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -80,25 +81,39 @@ class Evaluator:
         self.sim.close()
 
 
+class WorkerError(RuntimeError):
+    """The worker processes cannot evaluate: one could not start (its error is the message), one
+    died, or the machine cannot give multiprocessing what it needs."""
+
+
 _worker: Evaluator | None = None
+_start_error: str | None = None  # why this worker has no evaluator
 
 # Signals meant for the run, not its workers: Ctrl-C reaches the terminal's whole process group,
-# and Slurm sends its time-limit warning (--signal) to every process of a job. The run stops its
-# workers itself; a worker that died of one of these would take its episode with it. SIGTERM
-# still ends a worker, quietly (it is how the pool stops them).
-WORKER_IGNORES = (signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
+# Slurm sends its time-limit warning (--signal) to every process of a job, and scancel or the time
+# limit itself a SIGTERM to each. The run stops its workers itself (the pool's shutdown, after
+# their episodes in hand); a worker that died of one of these would take its episode with it, and
+# the run would be taken for broken rather than interrupted.
+WORKER_IGNORES = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2)
 
 
-def _init_worker(spec: EvaluatorSpec) -> None:
-    global _worker
+def _start_worker(spec: EvaluatorSpec) -> None:
+    """A worker's start: its evaluator, or the error that prevented it, kept for its first task
+    to send back (an initializer that raised would end the worker, and multiprocessing's pool
+    would start another, forever)."""
+    global _worker, _start_error
     for s in WORKER_IGNORES:
         signal.signal(s, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    _worker = Evaluator(spec)
+    try:
+        _worker = Evaluator(spec)
+    except Exception as err:  # noqa: BLE001 - any of them: said in the run's one line
+        _start_error = f"{type(err).__name__}: {err}"
 
 
 def _run_task(task: EpisodeTask) -> EpisodeOutcome:
-    assert _worker is not None, "worker not initialised"
+    if _worker is None:
+        raise WorkerError(f"a worker process could not start: {_start_error}")
     return _worker(task)
 
 
@@ -110,26 +125,42 @@ class EvaluationPool:
             raise ValueError(f"evaluation.workers is {workers}; it must be >= 1")
         self.workers = workers
         self._local: Evaluator | None = None
-        self._pool: Any = None
+        self._pool: ProcessPoolExecutor | None = None
         if workers == 1:
             self._local = Evaluator(spec)
         else:
-            # spawn: workers start clean (no inherited pybullet client, threads or locks)
-            ctx = mp.get_context("spawn")
-            self._pool = ctx.Pool(workers, initializer=_init_worker, initargs=(spec,))
+            self._start(spec)
+
+    def _start(self, spec: EvaluatorSpec) -> None:
+        """The worker processes, started by spawn: each begins clean (no inherited pybullet
+        client, threads or locks) and builds its own evaluator from `spec`."""
+        try:
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                             initializer=_start_worker, initargs=(spec,))
+        except OSError as err:  # its queues' semaphores live in /dev/shm
+            raise WorkerError(
+                f"cannot start {self.workers} worker processes: multiprocessing cannot make its "
+                f"semaphores ({err.strerror or err}; they need a writable /dev/shm with free "
+                "space); free /dev/shm, or run with evaluation.workers=1") from None
 
     def map(self, tasks: list[EpisodeTask]) -> list[EpisodeOutcome]:
+        """The outcomes of `tasks`, in their order (whichever worker ran which)."""
         if self._local is not None:
             return [self._local(t) for t in tasks]
-        return self._pool.map(_run_task, tasks, chunksize=1)
+        assert self._pool is not None, "the pool is closed"
+        try:
+            return list(self._pool.map(_run_task, tasks))
+        except BrokenProcessPool:
+            raise WorkerError("a worker process stopped in the middle of the run (killed, out "
+                              "of memory, or crashed; its own error, if any, is above); the "
+                              "same command resumes the run") from None
 
     def close(self) -> None:
         if self._local is not None:
             self._local.close()
             self._local = None
         if self._pool is not None:
-            self._pool.terminate()
-            self._pool.join()
+            self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
     def __enter__(self) -> EvaluationPool:

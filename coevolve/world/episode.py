@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -33,6 +31,7 @@ import pybullet as pb
 
 from coevolve.body import Body, BodyPlan
 from coevolve.world import compiled
+from coevolve.world.scratch import BodyFile
 from coevolve.world.settings import WorldSettings
 from coevolve.world.tasks import Task
 
@@ -43,7 +42,6 @@ AT_LIMIT = 0.99  # |normalised position| above which a joint counts as at its li
 RENDERER = "tinyRendererPlugin"  # pybullet's camera renderer, loaded into every client
 WORLD_REUSES = 100  # bodies one world holds in turn (~15-30 kB kept each) before a fresh world
 LIFT_JOINT, LIFT = "ignorez", 1000.0  # the root's vertical slide; metres up, far from any contact
-SHM = "/dev/shm"
 
 
 class SimulationError(RuntimeError):
@@ -148,12 +146,6 @@ def _unload_renderer(client: int) -> None:
         pb.unloadPlugin(plugin, physicsClientId=client)
 
 
-def _scratch_dir() -> str | None:
-    """Memory-backed temporary directory for the body files, if the machine has one: pybullet
-    only loads MJCF from a file, and every episode writes one."""
-    return SHM if os.path.isdir(SHM) and os.access(SHM, os.W_OK) else None
-
-
 @dataclass(frozen=True)
 class Start:
     """A built and perturbed body, ready to run."""
@@ -177,8 +169,7 @@ class Simulator:
         self.client = pb.connect(pb.DIRECT)
         if not camera:
             _unload_renderer(self.client)
-        self._dir = tempfile.mkdtemp(prefix="coevolve-body-", dir=_scratch_dir())
-        self._path = os.path.join(self._dir, f"{self.body.robot}.xml")
+        self._file = BodyFile(self.body.robot)
         # N·m per unit action, per actuated joint
         self.torque_scale = np.asarray(self.task.motor_coefs) * self.task.power
         self._built: _Built | None = None  # the body in the world; None: make the world afresh
@@ -202,10 +193,6 @@ class Simulator:
         if self.client >= 0 and pb.isConnected(self.client):
             pb.disconnect(self.client)
         self.client = -1
-        if os.path.exists(self._path):
-            os.remove(self._path)
-        if os.path.isdir(self._dir):
-            os.rmdir(self._dir)
 
     def __enter__(self) -> Simulator:
         return self
@@ -283,10 +270,9 @@ class Simulator:
 
     def load(self, plan: BodyPlan) -> int:
         """Load the body's MJCF into the world; its unique id."""
-        with open(self._path, "w") as f:
-            f.write(plan.mjcf)
         try:
-            return pb.loadMJCF(self._path, physicsClientId=self.client)[0]
+            with self._file.written(plan.mjcf) as path:
+                return pb.loadMJCF(path, physicsClientId=self.client)[0]
         except pb.error as err:
             raise SimulationError(f"{self.body.robot}: pybullet could not load the body: {err}") \
                 from err
