@@ -19,11 +19,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
-import pybullet as pb
 
 from coevolve.robots import names, simulator
 from coevolve.world import Simulator, WorldSettings
 from coevolve.world.compiled import LOOPS
+from coevolve.world.physics import pb
 
 # steps per repeat: every robot's figure over a few seconds of physics
 STEPS_PER_REPEAT = {"walker": 3000, "cheetah": 3000, "chain7": 2000, "chain13": 1000}

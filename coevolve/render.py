@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pybullet as pb
 
 from coevolve import numerics, robots, rundir
 from coevolve.body import Body
@@ -44,6 +43,7 @@ from coevolve.evolution.engine import EvolutionSettings, Individual, evaluator_s
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
 from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.world import Simulator
+from coevolve.world.physics import pb
 
 DEFAULT_SIZE = (480, 320)
 DEFAULT_EVERY = 2  # render every 2nd step: 2 x 16.5 ms = 33 ms a frame, ~30 frames per second

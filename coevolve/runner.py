@@ -264,6 +264,7 @@ def _run(resolved: dict[str, Any], run_dir: Path, prov: dict[str, Any] | None,
         if not rundir.has_checkpoint(run_dir) and _steps_done(run_dir):
             log.warning("%s has rows but no checkpoint: computing it again from its first "
                         "generation (to the same rows)", run_dir)
+    log.info("run directory: %s (%s run)", run_dir.absolute(), started_as)
     rundir.write_provenance(run_dir, prov)
     evolution: Evolution | None = None
     try:

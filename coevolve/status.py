@@ -259,7 +259,8 @@ def render(runs: list[RunStatus], dirs: rundir.Dirs) -> str:
     n_running = sum(r.state == RUNNING for r in runs)
     lines.append("")
     if remaining == 0:
-        lines.append(f"campaign: all {len(runs)} runs finished")
+        lines.append("campaign: 1 run finished" if len(runs) == 1
+                     else f"campaign: all {len(runs)} runs finished")
     elif rate > 0:
         end = time.time() + remaining / rate
         lines.append(f"campaign: {remaining:,} steps to go at {rate:,.0f} steps/s ({n_running} "

@@ -1,10 +1,11 @@
 """A hostile machine (issue 19): a worker process that cannot start, a /dev/shm that is full or
-missing. Each ends in one line naming what is wrong, or in a run identical to one on a kind
-machine."""
+missing, and what the user sees while it all works (no pybullet banner). Each ends in one line
+naming what is wrong, or in a run identical to one on a kind machine."""
 
 from __future__ import annotations
 
 import _multiprocessing
+import ast
 import contextlib
 import dataclasses
 import errno
@@ -12,14 +13,16 @@ import json
 import logging
 import os
 import signal
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import SMALL, run_inprocess
+from helpers import ROOT, SMALL, cli_env, run_inprocess
 
-from coevolve import robots
+from coevolve import numerics, robots
 from coevolve.body import Walker
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
 from coevolve.robots import WALKER, Robot
@@ -151,3 +154,26 @@ def test_no_room_for_multiprocessing_s_semaphores_is_one_line(tmp_path, monkeypa
     assert "evaluation.workers=1" in message
     prov = json.loads((tmp_path / "run" / "provenance.json").read_text())
     assert prov["status"] == "failed" and "semaphores" in prov["error"]
+
+
+# --------------------------------------------------------------------- 8. what the user sees
+def test_no_pybullet_banner_in_any_process():
+    """pybullet printed its build time in every process that imported it: twice per command
+    (it re-executes itself under pinned numerics), and once in each worker. All of coevolve
+    imports it through coevolve.world.physics, which keeps it quiet."""
+    direct = []
+    for top in ("coevolve", "analysis", "bench"):
+        for path in (ROOT / top).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import | ast.ImportFrom):
+                    names = [a.name for a in node.names] if isinstance(node, ast.Import) \
+                        else [node.module or ""]
+                    if "pybullet" in names:
+                        direct.append(str(path.relative_to(ROOT)))
+    assert direct == ["coevolve/world/physics.py"]
+    code = ("from coevolve import numerics; numerics.ensure_pinned()\n"
+            "import coevolve.evolution.evaluation, coevolve.render, coevolve.world.compiled")
+    proc = subprocess.run([sys.executable, "-c", code], env=numerics.native_environ(cli_env()),
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "pybullet build time" not in proc.stderr + proc.stdout

@@ -143,6 +143,16 @@ def test_no_runs_and_a_missing_directory(tmp_path):
     assert status.main([str(tmp_path / "nope")]) == 2
 
 
+def test_one_finished_run_is_said_in_the_singular(tmp_path):
+    write_run(tmp_path / "walker" / "fixed" / "seed_0", condition="fixed", n_generations=5)
+    write_run(tmp_path / "two" / "walker" / "fixed" / "seed_1", condition="fixed", seed=1,
+              n_generations=5)
+    one = status.render(status.collect([tmp_path / "walker"]), [tmp_path / "walker"])
+    assert one.splitlines()[-1] == "campaign: 1 run finished"
+    both = status.render(status.collect([tmp_path]), [tmp_path])
+    assert both.splitlines()[-1] == "campaign: all 2 runs finished"
+
+
 def test_held_locks_are_read_from_the_kernel_with_their_holder(tmp_path):
     import fcntl
 

@@ -119,6 +119,8 @@ def test_smoke_sweep_makes_one_directory_per_run(smoke):
         assert (condition == "fixed") == (not genes.any())
         assert json.loads((d / "best_body.json").read_text())["robot"] == robot
     assert "8 jobs: 8 ran" in (smoke.parent / "stdout.txt").read_text()
+    for d in dirs:  # a run's log says where the run is
+        assert f"run directory: {d.absolute()} (new run)" in (d / "coevolve.log").read_text()
 
 
 def test_rerunning_a_finished_sweep_runs_nothing(smoke, tmp_path):

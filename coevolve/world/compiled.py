@@ -17,8 +17,7 @@ import logging
 from pathlib import Path
 from types import ModuleType
 
-import pybullet as pb
-
+from coevolve.world.physics import pb
 from coevolve.world.tasks import Task
 
 log = logging.getLogger(__name__)

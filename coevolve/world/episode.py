@@ -27,10 +27,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as pb
 
 from coevolve.body import Body, BodyPlan
 from coevolve.world import compiled
+from coevolve.world.physics import pb
 from coevolve.world.scratch import BodyFile
 from coevolve.world.settings import WorldSettings
 from coevolve.world.tasks import Task
