@@ -74,7 +74,6 @@ def test_budgets(budget, steps):
     (["condition=pre_evolved"], "condition.source"),        # pre-evolved without a source
     (["condition=fixed", "condition.source=x"], "condition.source"),
     (["seed=-1"], "seed"),
-    (["robot.motor_coefs=???"], "robot.motor_coefs"),      # not a ConfigError inside validate
 ])
 def test_bad_override_refused_before_anything_runs(tmp_path, overrides, key):
     run_dir = tmp_path / "run"

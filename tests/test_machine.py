@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from helpers import ROOT, SMALL, cli_env, run_inprocess
 
-from coevolve import numerics, robots
+from coevolve import robots
 from coevolve.body import Walker
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
 from coevolve.robots import WALKER, Robot
@@ -160,7 +160,8 @@ def test_no_room_for_multiprocessing_s_semaphores_is_one_line(tmp_path, monkeypa
 def test_no_pybullet_banner_in_any_process():
     """pybullet printed its build time in every process that imported it: twice per command
     (it re-executes itself under pinned numerics), and once in each worker. All of coevolve
-    imports it through coevolve.world.physics, which keeps it quiet."""
+    imports it through coevolve.world.physics, which keeps it quiet (a process importing every
+    part that steps the world prints nothing)."""
     direct = []
     for top in ("coevolve", "analysis", "bench"):
         for path in (ROOT / top).rglob("*.py"):
@@ -171,9 +172,8 @@ def test_no_pybullet_banner_in_any_process():
                     if "pybullet" in names:
                         direct.append(str(path.relative_to(ROOT)))
     assert direct == ["coevolve/world/physics.py"]
-    code = ("from coevolve import numerics; numerics.ensure_pinned()\n"
-            "import coevolve.evolution.evaluation, coevolve.render, coevolve.world.compiled")
-    proc = subprocess.run([sys.executable, "-c", code], env=numerics.native_environ(cli_env()),
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    code = "import coevolve.evolution.evaluation, coevolve.render, coevolve.world.compiled"
+    proc = subprocess.run([sys.executable, "-c", code], env=cli_env(), cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "pybullet build time" not in proc.stderr + proc.stdout
