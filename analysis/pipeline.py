@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from coevolve import rundir
+
 # bodies, per_seed and power register their figures (5 and 7, per-seed curves, seeds) on import
 from . import bodies, per_seed, power, stats  # noqa: F401
 from . import grid as grid_mod
@@ -129,7 +131,7 @@ def draw_figures(ctx: Context, out: Path) -> list[FigureResult]:
 
 
 def analyse(
-    dirs: Iterable[str | Path], out: str | Path = "figures", options: Options | None = None
+    dirs: rundir.Dirs, out: str | Path = "figures", options: Options | None = None
 ) -> tuple[Context, list[FigureResult], Path]:
     """Load `dirs`, compute everything, write figures, tables and `report.md` into `out`."""
     from .report import write_report

@@ -7,10 +7,12 @@ review command over run or sweep directories.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import functools
 import importlib.metadata
 import json
+import os
 import platform
 import socket
 import subprocess
@@ -56,17 +58,41 @@ def packages() -> dict[str, str | None]:
     return versions
 
 
+# set by a sweep for its jobs: the command the user typed, as JSON
+SWEEP_ARGV = "COEVOLVE_SWEEP_ARGV"
+
+
+def command() -> list[str]:
+    """The command the user typed: for a sweep's job, the sweep's (a launcher's worker process,
+    joblib's loky or submitit's, has an argv of its own), else this process's."""
+    sweep = os.environ.get(SWEEP_ARGV)
+    if sweep:
+        with contextlib.suppress(ValueError):
+            return [str(a) for a in json.loads(sweep)]
+    return list(getattr(sys, "orig_argv", [sys.executable, *sys.argv]))
+
+
+def cpu_model() -> str:
+    """The CPU's model name (results do not depend on it, by design: the record lets anyone
+    check that claim)."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
 def machine() -> dict[str, Any]:
-    return {"platform": platform.platform(), "host": socket.gethostname(),
-            "command": list(getattr(sys, "orig_argv", [sys.executable, *sys.argv]))}
+    return {"platform": platform.platform(), "host": socket.gethostname(), "cpu": cpu_model(),
+            "command": command()}
 
 
-def find_runs(paths: list[Path]) -> list[Path]:
-    """Every run directory under `paths`, resolved, sorted."""
+def find_runs(paths: rundir.Dirs) -> list[Path]:
+    """Every run directory under `paths` (a directory or several), resolved, sorted."""
     return sorted({p.resolve() for p in rundir.find_runs(paths)})
 
 
-def review(paths: list[Path]) -> tuple[list[dict[str, Any]], dict[str, list[Any]], list[str]]:
+def review(paths: rundir.Dirs) -> tuple[list[dict[str, Any]], dict[str, list[Any]], list[str]]:
     """(one row per run, config keys that differ between runs -> values, warnings). On each
     run's summary, the review's own rule: a run resumed under other code counts every code
     version it computed under."""

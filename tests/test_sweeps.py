@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from helpers import cli_env
 
-from coevolve import lock, status
+from coevolve import lock, provenance, status
 from coevolve.records import WALL_CLOCK_COLUMNS
 
 pytestmark = pytest.mark.slow
@@ -119,6 +119,8 @@ def test_smoke_sweep_makes_one_directory_per_run(smoke):
         assert (condition == "fixed") == (not genes.any())
         assert json.loads((d / "best_body.json").read_text())["robot"] == robot
     assert "8 jobs: 8 ran" in (smoke.parent / "stdout.txt").read_text()
+    for d in dirs:  # a run's log says where the run is
+        assert f"run directory: {d.absolute()} (new run)" in (d / "coevolve.log").read_text()
 
 
 def test_rerunning_a_finished_sweep_runs_nothing(smoke, tmp_path):
@@ -319,14 +321,18 @@ def test_repeat_a_run_from_its_saved_config(smoke, tmp_path):
 def test_joblib_launcher(smoke, tmp_path):
     """Two runs at once; evaluation.workers defaults to the cores each may use."""
     sweep_dir = tmp_path / "multirun"
-    proc = coevolve("-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "robot=walker",
-                    "condition=fixed,coevolving", "seed=0", "budget=smoke", "es.pairs=5",
-                    f"hydra.sweep.dir={sweep_dir}", cwd=tmp_path)
+    args = ("-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "robot=walker",
+            "condition=fixed,coevolving", "seed=0", "budget=smoke", "es.pairs=5",
+            f"hydra.sweep.dir={sweep_dir}")
+    proc = coevolve(*args, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 jobs: 2 ran" in proc.stdout
     cores = len(os.sched_getaffinity(0))
     for d in run_dirs(sweep_dir):
         assert prov(d)["status"] == "finished"
+        # the command typed, not the loky worker's argv; and the CPU it ran on
+        assert prov(d)["command"] == [sys.executable, "-m", "coevolve", *args]
+        assert prov(d)["cpu"] and prov(d)["cpu"] == provenance.cpu_model()
         assert prov(d)["config"]["evaluation"]["workers"] == max(1, cores // 2)
         reference = smoke / d.relative_to(sweep_dir)
         assert generations(d) == generations(reference)  # workers never change results
