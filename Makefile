@@ -107,10 +107,13 @@ study-pre-evolved-%:
 	$(MAKE) results
 
 # the milestone docs/results.md reports: every run as it stood when it finished MILESTONE steps
+# and the seeds its statistics take: the n = 10 milestone (0-9) while seeds 10-19 run (issue 16,
+# stage 1); RESULT_SEEDS= (every seed) once all 20 of every walker condition have finished
+RESULT_SEEDS ?= 0-9
 MILESTONE ?= $(STUDY_STEPS)
 results: ## every figure and table of docs/results.md, from the committed runs under results/
 	$(PY) -m analysis.ablation $(RESULTS)/decay --key es.decay --out docs/results/decay
-	$(PY) -m analysis $(RESULTS)/study --budget $(MILESTONE) --out docs/results
+	$(PY) -m analysis $(RESULTS)/study --budget $(MILESTONE) $(if $(RESULT_SEEDS),--seeds $(RESULT_SEEDS)) --out docs/results
 	$(PY) -m analysis.showcase $(RESULTS)/study --budget $(MILESTONE) --out docs/results/robots
 	$(PY) -m analysis.embed docs/results.md
 

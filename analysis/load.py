@@ -223,6 +223,9 @@ class Selection:
     include_unfinished: bool
 
 
+SEED_NOT_CHOSEN = "seed not among the analysed seeds (--seeds)"  # runs.csv's reason for them
+
+
 def select(data: Dataset, include_unfinished: bool = False,
            seeds: Collection[int] | None = None) -> Selection:
     """Finished runs only by default; with `include_unfinished`, failed and unfinished runs too;
@@ -239,7 +242,7 @@ def select(data: Dataset, include_unfinished: bool = False,
     chosen = runs["seed"].isin(list(seeds)) if seeds is not None else pd.Series(True, runs.index)
     keep = known & sound & chosen & (runs["status"].eq(FINISHED) | include_unfinished)
     included, excluded = runs[keep], runs[~keep].copy()
-    excluded.loc[~chosen[~keep], "reason"] = "seed not among the analysed seeds (--seeds)"
+    excluded.loc[~chosen[~keep], "reason"] = SEED_NOT_CHOSEN
     excluded.loc[~known[~keep], "reason"] = "robot or condition unknown (no config/provenance)"
     damaged = ~sound[~keep]
     excluded.loc[damaged, "reason"] = excluded.loc[damaged, "problem"]

@@ -153,6 +153,16 @@ def run_counts(ctx: Context) -> pd.DataFrame:
     return df.sort_values(["_r", "_o"]).drop(columns=["_r", "_o"]) if len(df) else df
 
 
+def runs_record(ctx: Context) -> pd.DataFrame:
+    """Every run found, with why the statistics left it out (`reason`, the selection's: an
+    unfinished run, a seed not asked for) and, last, whether they took it (`included`)."""
+    runs = ctx.data.runs.copy()
+    excluded = ctx.selection.excluded["reason"]
+    runs.loc[excluded.index, "reason"] = excluded
+    runs["included"] = runs.index.isin(ctx.selection.included.index)
+    return runs
+
+
 def _write_tables(ctx: Context, out: Path) -> dict[str, Path]:
     paths = {
         "stats": out / "stats.csv", "stats_md": out / "stats.md", "groups": out / "groups.csv",
@@ -166,7 +176,7 @@ def _write_tables(ctx: Context, out: Path) -> dict[str, Path]:
     ctx.groups.to_csv(paths["groups"], index=False)
     ctx.curves.to_csv(paths["curves"], index=False)
     ctx.variation_curves.to_csv(paths["variation"], index=False)
-    ctx.data.runs.to_csv(paths["runs"], index=False)
+    runs_record(ctx).to_csv(paths["runs"], index=False)
     paths["stats_md"].write_text(
         "# Statistics\n\n" + _groups_md(ctx) + "\n\n" + _comparisons_md(ctx) + "\n"
     )

@@ -18,6 +18,7 @@ from helpers import ROOT
 from analysis import ablation, load
 from analysis.claims import claims_table
 from analysis.context import Options
+from analysis.load import SEED_NOT_CHOSEN
 from analysis.pipeline import compute
 from analysis.report import stats_table
 from coevolve.evolution.es import ESSettings
@@ -41,6 +42,15 @@ def milestone() -> float:
     return budgets.pop()
 
 
+def analysed_seeds() -> tuple[int, ...] | None:
+    """The seeds docs/results' statistics take (`--seeds`, as its runs.csv records): None when
+    every seed is analysed."""
+    runs = pd.read_csv(DOCS / "runs.csv")
+    left_out = runs["reason"].eq(SEED_NOT_CHOSEN)
+    return tuple(sorted(runs.loc[runs["included"], "seed"].astype(int).unique())) \
+        if left_out.any() else None
+
+
 def _as_committed(table: pd.DataFrame, committed: str) -> None:
     """Every committed column is what the runs give, byte for byte. A table only grows at its
     end (analysis adds columns after the others), so a table committed before a column was
@@ -54,7 +64,8 @@ def test_the_study_tables_are_what_its_runs_give():
     """Every robot the study holds (walker, cheetah, chain7, ...): all are in these tables."""
     committed = {name: _committed(DOCS / name) for name in ("stats.csv", "groups.csv",
                                                              "claims.csv")}
-    ctx = compute(load.load([RESULTS / "study"], milestone()), Options(budget=milestone()))
+    ctx = compute(load.load([RESULTS / "study"], milestone()),
+                  Options(budget=milestone(), seeds=analysed_seeds()))
     _as_committed(stats_table(ctx), committed["stats.csv"])
     _as_committed(ctx.groups, committed["groups.csv"])
     _as_committed(claims_table(ctx), committed["claims.csv"])

@@ -28,9 +28,10 @@ hydra:
       (Pagliuca & Nolfi, "The Dynamic of Body and Brain Co-Evolution").
 
       '
-    footer: "Examples:\n  python -m coevolve                                   # one\
-      \ smoke run: walker, fixed, seed 0\n  python -m coevolve robot=cheetah condition=coevolving\
-      \ seed=3 budget=demo\n  python -m coevolve -m robot=walker,cheetah condition=fixed,coevolving\
+    footer: "Examples (`coevolve ...` is the same command as `python -m coevolve ...`):\n\
+      \  python -m coevolve                                   # one smoke run: walker,\
+      \ fixed, seed 0\n  python -m coevolve robot=cheetah condition=coevolving seed=3\
+      \ budget=demo\n  python -m coevolve -m robot=walker,cheetah condition=fixed,coevolving\
       \ seed='range(20)' budget=paper\n  python -m coevolve condition=pre_evolved\
       \ condition.source=outputs/demo/walker/coevolving/seed_0\n  python -m coevolve\
       \ --cfg job                         # print the composed config\n  python -m\
@@ -163,7 +164,7 @@ hydra:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/study/conf
+    - path: /work/study/coevolve/conf
       schema: file
       provider: main
     - path: ''
