@@ -338,6 +338,19 @@ def test_joblib_launcher(smoke, tmp_path):
         assert generations(d) == generations(reference)  # workers never change results
 
 
+def test_a_joblib_job_starts_its_own_evaluation_workers(smoke, tmp_path):
+    """A job of hydra/launcher=local runs in a loky process, whose start method its spawned
+    evaluation workers once inherited and could not know: every such run failed (hung, before
+    the pool could say so)."""
+    sweep_dir = tmp_path / "multirun"
+    proc = coevolve("-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=1", "robot=walker",
+                    "condition=fixed", "seed=0", "budget=smoke", "es.pairs=5",
+                    "evaluation.workers=2", f"hydra.sweep.dir={sweep_dir}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (d,) = run_dirs(sweep_dir)
+    assert generations(d) == generations(smoke / d.relative_to(sweep_dir))
+
+
 def test_submitit_local_launcher(tmp_path):
     sweep_dir = tmp_path / "multirun"
     proc = coevolve("-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5",
