@@ -83,9 +83,11 @@ def evolve(settings: EvolutionSettings, hook: Callable[[Evolution], None] | None
 def _full_length(workers: int, generations: int, pairs: int, seed: int = 0,
                  ) -> dict[str, list[float]]:
     """Per-generation figures of `generations` chain7 generations of full-length episodes."""
-    per_gen = (2 * pairs + 1 + 3) * 1000
-    s = settings_for(FULL_ROBOT, "coevolving", workers, (generations - 1) * per_gen + 1,
-                  (f"es.pairs={pairs}", f"seed={seed}"), final_episodes=1)
+    extra = (f"es.pairs={pairs}", f"seed={seed}")
+    per_gen = settings_for(FULL_ROBOT, "coevolving", workers, 1, extra).episodes_per_generation
+    per_gen *= 1000
+    s = settings_for(FULL_ROBOT, "coevolving", workers, (generations - 1) * per_gen + 1, extra,
+                     final_episodes=1)
     t, rows, _ = evolve(s)
     assert len(t.generations) == generations, (len(t.generations), generations)
     lengths = {float(r["episode_steps_mean"]) for r in rows}
@@ -146,7 +148,8 @@ def run(quick: bool = False) -> dict[str, float]:
     pairs = 5 if quick else 20  # quick: 14 episodes a generation instead of 44
     runs, speedups = _alternating(gens, pairs)
     one, two = runs[1], runs[2]
-    episodes = 2 * pairs + 4
+    episodes = settings_for(FULL_ROBOT, "coevolving", 2, 1,
+                            (f"es.pairs={pairs}",)).episodes_per_generation
     rounds = (episodes + 1) // 2  # one batch (this post-evaluation + the next candidates)
     # seconds of simulation per episode, as the workers measured them
     per_episode = {w: _med([ep / episodes for ep in d["episode"]]) for w, d in ((1, one), (2, two))}

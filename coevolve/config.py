@@ -8,6 +8,7 @@ default (docs/fidelity.md says where each comes from).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.util
 import math
 import os
@@ -23,6 +24,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from coevolve.evolution import optimisers
 from coevolve.evolution.es import ESSettings
 from coevolve.world.settings import WorldSettings
 
@@ -98,19 +100,45 @@ class EvaluationConfig:
     final_episodes: int = 10
 
 
-def _twin(settings: type, name: str, **typed: tuple[type, Any]) -> type:
+def _plain(hint: Any) -> Any:
+    """A Literal of strings is typed as str (OmegaConf types no Literal): the settings' own
+    check refuses a value outside it, naming the key (an Enum made here would not survive the
+    pickling a joblib or submitit job gets)."""
+    if typing.get_origin(hint) is typing.Literal and all(isinstance(a, str) for a in
+                                                          typing.get_args(hint)):
+        return str
+    return hint
+
+
+def _twin(settings: type, name: str, leading: tuple[tuple[str, type, Any], ...] = (),
+          **typed: tuple[type, Any]) -> type:
     """A structured-config twin of a frozen settings dataclass: the same fields with the same
     defaults, so each number lives in one place; `typed` swaps a field's type and default (an
-    Enum, so Hydra refuses an unknown choice and names the key)."""
+    Enum, so Hydra refuses an unknown choice and names the key); `leading` fields come first."""
     hints = typing.get_type_hints(settings)
-    spec = [(f.name, *typed.get(f.name, (hints[f.name], f.default))) for f in
-            dataclasses.fields(settings)]
+    spec = [*leading, *((f.name, *typed.get(f.name, (_plain(hints[f.name]), f.default)))
+                        for f in dataclasses.fields(settings))]
     twin = dataclasses.make_dataclass(name, [(n, t, field(default=d)) for n, t, d in spec])
     twin.__module__ = __name__
     return twin
 
 
-ESConfig = _twin(ESSettings, "ESConfig", decay=(Decay, Decay.l2))
+@functools.cache
+def optimiser_schema(optimiser: optimisers.Optimiser) -> type:
+    """The config schema of `es=<optimiser>`: its name, then its settings (es.sigma, ...)."""
+    typed = {"decay": (Decay, Decay.l2)} if optimiser.settings is ESSettings else {}
+    return _twin(optimiser.settings, f"{optimiser.settings.__name__}Config",
+                 (("name", str, optimiser.name),), **typed)
+
+
+def __getattr__(name: str) -> type:
+    """An optimiser's schema by its class name (`coevolve.config.SepCMASettingsConfig`): how a
+    config pickled for a joblib or submitit job finds its type again in that process."""
+    for optimiser in optimisers.OPTIMISERS:
+        schema = optimiser_schema(optimiser)
+        if schema.__name__ == name:
+            return schema
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass
@@ -151,7 +179,7 @@ class Config:
     seed: int = 0
     seeding: Seeding = Seeding.independent
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
-    es: ESConfig = field(default_factory=ESConfig)
+    es: Any = MISSING  # es=<a registered optimiser>: its name and settings (optimiser_schema)
     brain: BrainConfig = field(default_factory=BrainConfig)
     body: BodyConfig = field(default_factory=BodyConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
@@ -202,7 +230,10 @@ def register() -> None:
         OmegaConf.register_new_resolver("coevolve_cores", default_workers)
     if not OmegaConf.has_resolver("coevolve_jobs"):  # the local launcher preset's n_jobs
         OmegaConf.register_new_resolver("coevolve_jobs", available_cores)
-    ConfigStore.instance().store(name="schema", node=Config)
+    store = ConfigStore.instance()
+    store.store(name="schema", node=Config)
+    for optimiser in optimisers.OPTIMISERS:  # es=<name>: each optimiser's own keys, typed
+        store.store(group="es", name=optimiser.name, node=optimiser_schema(optimiser))
 
 
 class ConfigError(CompactHydraException, ValueError):
@@ -216,8 +247,15 @@ def typed(cfg: DictConfig) -> DictConfig:
     # as plain values: a typed node merges its own (forced-in) keys past the struct check
     task = {k: v for k, v in OmegaConf.to_container(cfg, resolve=False).items()  # type: ignore
             if k != "hydra"}
+    es = task.pop("es", None) or {}
     try:
-        return OmegaConf.merge(OmegaConf.structured(Config), task)  # type: ignore[return-value]
+        schema = optimiser_schema(optimisers.optimiser(es.get("name") or optimisers.DEFAULT))
+    except ValueError as err:  # an unknown optimiser: the registered ones, listed
+        raise ConfigError(f"es.name: {err}") from None
+    try:
+        base = OmegaConf.structured(Config)
+        base.es = OmegaConf.structured(schema)  # es: the schema of the optimiser it names
+        return OmegaConf.merge(base, {**task, "es": es})  # type: ignore[return-value]
     except OmegaConfBaseException as err:  # its message names the key (full_key: ...)
         raise ConfigError(f"config does not fit the schema: {err}") from None
 
@@ -237,9 +275,6 @@ def validate(cfg: DictConfig) -> None:
         ("evaluation.workers", cfg.evaluation.workers >= 1, ">= 1"),
         ("evaluation.post_eval_episodes", cfg.evaluation.post_eval_episodes >= 1, ">= 1"),
         ("evaluation.final_episodes", cfg.evaluation.final_episodes >= 1, ">= 1"),
-        ("es.pairs", cfg.es.pairs >= 1, ">= 1"),
-        ("es.sigma", cfg.es.sigma > 0, "> 0"),
-        ("es.stepsize", cfg.es.stepsize > 0, "> 0"),
         ("brain.hidden", cfg.brain.hidden >= 1, ">= 1"),
         ("world.max_steps", cfg.world.max_steps >= 1, ">= 1"),
         ("world.substeps", cfg.world.substeps >= 1, ">= 1"),
@@ -255,6 +290,10 @@ def validate(cfg: DictConfig) -> None:
         if not math.isfinite(value) and not (key in INFINITE_OK and value == math.inf):
             raise ConfigError(f"{key}={value} is not allowed: it must be a finite number"
                               + (" (or inf)" if key in INFINITE_OK else ""))
+    try:  # the optimiser's own ranges (es.pairs >= 1, es.sigma > 0, ...)
+        optimisers.settings_of(plain(cfg)["es"])
+    except ValueError as err:
+        raise ConfigError(f"es: {err}") from None
     fraction = cfg.brain.normaliser_fraction
     if not 0 <= fraction <= 1:
         raise ConfigError(f"brain.normaliser_fraction={fraction} is not allowed: it must be in "
@@ -346,6 +385,7 @@ def settings_from(cfg: dict[str, Any],
     from coevolve.evolution.engine import EvolutionSettings  # the simulator: only to build a run
 
     robot = cfg["robot"]
+    optimiser, es = optimisers.settings_of(cfg["es"])
     task = dataclasses.replace(
         robots.robot(robot["name"]).task, power=robot["power"],
         motor_coefs=tuple(robot["motor_coefs"]),
@@ -355,7 +395,7 @@ def settings_from(cfg: dict[str, Any],
     return EvolutionSettings(
         robot=robot["name"], condition=cfg["condition"]["name"], seed=cfg["seed"],
         budget_steps=cfg["budget"]["steps"], workers=cfg["evaluation"]["workers"],
-        es=ESSettings(**cfg["es"]), hidden=cfg["brain"]["hidden"],
+        optimiser=optimiser.name, es=es, hidden=cfg["brain"]["hidden"],
         action_noise=cfg["brain"]["action_noise"],
         normaliser_fraction=cfg["brain"]["normaliser_fraction"],
         post_eval_episodes=cfg["evaluation"]["post_eval_episodes"],

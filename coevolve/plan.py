@@ -7,7 +7,8 @@ The overrides are the sweep's own (expanded by Hydra's basic sweeper into the sa
 composed and checked as `python -m coevolve -m` would); `--then` starts a sweep that runs after
 the previous one (`make plan` gives `make paper`'s three). The projection assumes the paper-scale
 steady state: every episode runs its full `world.max_steps`, so a generation is exactly
-(2·es.pairs + 1 + post-evaluations) × max_steps steps and a run ends at the first generation at or
+(candidates + centroid + post-evaluations) × max_steps steps (OpenAI-ES: 2·es.pairs candidates,
+sep-CMA-ES: es.popsize) and a run ends at the first generation at or
 past its budget, then re-tests its best. Early generations, whose episodes are short, run slower
 per step than that (the table shows both), so a real campaign takes somewhat longer than planned.
 Runs are packed `cores // workers` at a time, in the sweep's job order, each on `workers` cores.
@@ -29,16 +30,18 @@ from omegaconf.errors import OmegaConfBaseException
 
 from coevolve import throughput
 from coevolve.config import CONFIG_DIR, available_cores, plain, register, typed, validate
+from coevolve.evolution import optimisers
 from coevolve.sweep import expand, is_hydra_override
 from coevolve.throughput import Speed, Throughput
 
 THEN = "--then"
 ASSUMES = (
     "assumes: every episode runs its full world.max_steps (the paper-scale steady state), so a "
-    "generation is (2·es.pairs + 1 + post-evaluations) × max_steps steps; early generations' "
-    "short episodes are slower per step (the column above), so expect somewhat more. Not "
-    "counted: the ES's own work and the records (a few %), a core's slowdown when its neighbours "
-    "are busy too, and workers idle when a generation's episodes differ in length.")
+    "generation is (the optimiser's candidates + 1 + post-evaluations) × max_steps steps; early "
+    "generations' short episodes are slower per step (the column above), so expect somewhat "
+    "more. Not counted: the optimiser's own work and the records (a few %), a core's slowdown "
+    "when its neighbours are busy too, and workers idle when a generation's episodes differ in "
+    "length.")
 
 
 @dataclass(frozen=True)
@@ -48,7 +51,7 @@ class Job:
     robot: str
     budget: int  # budget.steps
     episode_steps: int  # world.max_steps: every episode's length in the steady state
-    episodes_per_generation: int  # 2·es.pairs candidates, the centroid, the post-evaluations
+    episodes_per_generation: int  # the optimiser's candidates, the centroid, post-evaluations
     final_episodes: int  # the re-test at the end
     workers: int  # cores the run evaluates on (evaluation.workers)
     condition: str = "fixed"
@@ -111,8 +114,8 @@ def sweep_jobs(overrides: Sequence[str], workers: int | None) -> Sweep:
                     robot=c["robot"]["name"], budget=c["budget"]["steps"],
                     condition=c["condition"]["name"],
                     episode_steps=c["world"]["max_steps"],
-                    episodes_per_generation=(2 * c["es"]["pairs"] + 1
-                                             + c["evaluation"]["post_eval_episodes"]),
+                    episodes_per_generation=(optimisers.settings_of(c["es"])[1].population
+                                             + 1 + c["evaluation"]["post_eval_episodes"]),
                     final_episodes=c["evaluation"]["final_episodes"],
                     workers=workers or (c["evaluation"]["workers"] if given else 1))
             jobs.append(composed[rest])

@@ -1,11 +1,12 @@
-"""One registry per kind of thing (robots, conditions), filled from entry points.
+"""One registry per kind of thing (robots, conditions, optimisers), filled from entry points.
 
 A package registers a thing by naming it in its own metadata, under the kind's entry-point group:
 
     [project.entry-points."coevolve.robots"]
     hexapod = "my_package.robot:HEXAPOD"
 
-coevolve registers the paper's robots and conditions the same way (its pyproject.toml).
+coevolve registers the paper's robots, conditions and optimiser (and sep-CMA-ES) the same way (its
+pyproject.toml).
 Entry points are read from the installed metadata, so every process sees the same registry: the
 run's, and each evaluation worker's (they start by spawn and inherit no registration made at run
 time). A registry is read on first use, once per process.

@@ -192,7 +192,7 @@ def _decide(resolved: dict[str, Any], run_dir: Path, overrides: list[str],
                  run_dir, prov.get("error"))
         prov = None
     if prov is not None:
-        diffs = _differences(prov.get("config") or {}, resolved)
+        diffs = _differences(rundir.resolved_config(prov, None) or {}, resolved)
         if diffs:
             raise RunError(f"{run_dir} holds another experiment; not touching it. Differences: "
                            + "; ".join(diffs) + ". Choose another directory "

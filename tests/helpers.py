@@ -207,3 +207,57 @@ def assert_same_results(a: Path, b: Path) -> None:
         w = rb["best.npz"][k]
         assert v.dtype == w.dtype and v.shape == w.shape, k
         assert np.array_equal(v, w), f"best.npz[{k!r}] differs"
+
+
+# ------------------------------------------------------------------ every command on one sweep
+def module(name: str, *args: str, cwd: Path, env: dict[str, str] | None = None,
+           timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
+    """`python -m <name> <args>` with this checkout's code (and `env`'s plugins) on the path."""
+    return subprocess.run([PYTHON, "-m", name, *args], cwd=cwd, env=env or cli_env(),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def through_every_command(tmp_path: Path, overrides: Iterable[str], killed: str,
+                          env: dict[str, str] | None = None, figures: bool = True) -> Path:
+    """What a researcher does with a sweep of `overrides` (fixed and co-evolving runs, their
+    own budget): sweep it on 2 workers; run the `killed` one (robot/condition/seed_N) again
+    alone, kill it part-way and resume it to the sweep's results; status, plan, render and
+    analysis (its tables and report on the sweep's robot; `figures`: drawn too). Returns the
+    sweep directory."""
+    overrides = [*overrides, "evaluation.workers=2", "run.checkpoint_seconds=0"]
+    sweep_dir = tmp_path / "sweep"
+    done = module("coevolve", "-m", *overrides, f"hydra.sweep.dir={sweep_dir}", cwd=tmp_path,
+                  env=env)
+    assert done.returncode == 0, output(done)[-3000:]
+    robot, condition, seed = killed.split("/")
+    alone = [o for o in overrides if not o.startswith(("robot=", "condition=", "seed="))]
+    alone += [f"robot={robot}", f"condition={condition}", f"seed={seed.removeprefix('seed_')}"]
+    again = tmp_path / "killed"
+    command = [*cli_command(again, alone)]
+    proc = subprocess.Popen(command, cwd=tmp_path, env=env or cli_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    wait_for_rows(proc, again, 2, timeout=120)
+    kill_group(proc)
+    resumed = module("coevolve", *alone, f"hydra.run.dir={again}", cwd=tmp_path, env=env)
+    assert resumed.returncode == 0 and "resuming at generation" in output(resumed), \
+        output(resumed)[-3000:]
+    assert_same_results(again, sweep_dir / killed)
+
+    shown = module("coevolve.status", str(sweep_dir), cwd=tmp_path, env=env)
+    assert shown.returncode == 0, output(shown)
+    assert shown.stdout.count("finished") >= 2, shown.stdout
+    planned = module("coevolve.plan", *[o for o in overrides if "checkpoint" not in o],
+                     "--cores", "2", cwd=tmp_path, env=env)
+    assert planned.returncode == 0 and "campaign: 2 runs" in planned.stdout, output(planned)
+    drawn = module("coevolve.render", str(sweep_dir / killed), "--size", "96x64",
+                   "--no-video", cwd=tmp_path, env=env)
+    assert drawn.returncode == 0, output(drawn)[-3000:]
+    assert (sweep_dir / killed / "render" / "body.png").is_file()
+    out = tmp_path / "figures"
+    analysed = module("analysis", str(sweep_dir), "--out", str(out), "--resamples", "200",
+                      "--curve-resamples", "50", cwd=tmp_path, env=env)
+    assert analysed.returncode == 0, output(analysed)[-3000:]
+    assert f"{robot}," in (out / "groups.csv").read_text() and (out / "report.md").is_file()
+    assert bool(list(out.glob("*.png"))) == figures, output(analysed)[-3000:]
+    return sweep_dir

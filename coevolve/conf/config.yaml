@@ -5,6 +5,7 @@ defaults:
   - robot: walker
   - condition: fixed
   - budget: smoke
+  - es: openai_es
   - logger: none
   - _self_
   - override hydra/help: coevolve

@@ -1,7 +1,9 @@
-"""One evolutionary run: OpenAI-ES over the genome, generation by generation, to a step budget.
+"""One evolutionary run: an optimiser over the genome (OpenAI-ES by default, es=<name> another
+registered one), generation by generation, to a step budget.
 
 Per generation (es-network.md §1.2): normaliser statistics, the genes the condition evolves now,
-2B mirrored candidates and the centroid (one episode each), the ES update, a post-evaluation of
+the optimiser's candidates (OpenAI-ES: 2B mirrored ones) and its centroid (one episode each), the
+optimiser's update, a post-evaluation of
 the generation's best (best candidate, or the centroid if it scored higher) over fixed episodes,
 and the best individual so far by post-evaluation.
 Every episode counts toward the budget; the run stops at the end of the generation that crosses it
@@ -24,8 +26,9 @@ import numpy as np
 
 from coevolve import robots
 from coevolve.brain import Network, Normaliser
+from coevolve.evolution import optimisers
 from coevolve.evolution.conditions import Condition, condition
-from coevolve.evolution.es import ESSettings, OpenAIES
+from coevolve.evolution.es import ESSettings
 from coevolve.evolution.evaluation import (
     EpisodeOutcome,
     EpisodeTask,
@@ -48,7 +51,7 @@ class EvolutionSettings:
     seed: int
     budget_steps: int
     workers: int = 1
-    es: ESSettings = field(default_factory=ESSettings)
+    es: Any = field(default_factory=ESSettings)  # the optimiser's settings
     hidden: int = 50
     action_noise: float = 0.01
     normaliser_fraction: float = 0.01
@@ -63,6 +66,7 @@ class EvolutionSettings:
     body_options: tuple[tuple[str, float], ...] = ()  # the body's variation ranges
     seeding: Seeding = "independent"  # salt the seed with the condition, or share it ("paired")
     condition_options: tuple[tuple[str, Any], ...] = ()  # the condition's own settings
+    optimiser: str = optimisers.DEFAULT  # a registered optimiser, whose settings `es` holds
 
     def __post_init__(self) -> None:
         if self.budget_steps <= 0:
@@ -73,6 +77,15 @@ class EvolutionSettings:
             raise ValueError(f"unknown robot {self.robot!r}; allowed: {', '.join(robots.names())}")
         run_stream(self.seed, self.condition, self.seeding)  # refuses an unknown seeding
         condition(self.condition).configured(dict(self.condition_options))  # and its options
+        settings = optimisers.optimiser(self.optimiser).settings
+        if not isinstance(self.es, settings):
+            raise ValueError(f"es is a {type(self.es).__name__}; optimiser {self.optimiser} "
+                             f"takes {settings.__name__}")
+
+    @property
+    def episodes_per_generation(self) -> int:
+        """The optimiser's candidates, its centroid and the post-evaluations."""
+        return self.es.population + 1 + self.post_eval_episodes
 
     @property
     def condition_rules(self) -> Condition:
@@ -161,11 +174,9 @@ class Evolution:
     def _fresh(self) -> None:
         rng = np.random.default_rng(seed_for(self.s.stream, Purpose.BRAIN_INIT))
         x0 = self.genome.initial(self.network.init_params(rng))
-        es = self.s.es
         stream = self.s.stream
-        self.es = OpenAIES(x0, seed=stream[0], salt=stream[1:], pairs=es.pairs, sigma=es.sigma,
-                           stepsize=es.stepsize, beta1=es.beta1, beta2=es.beta2,
-                           epsilon=es.epsilon, weight_decay=es.weight_decay, decay=es.decay)
+        self.es = optimisers.optimiser(self.s.optimiser).start(x0, self.s.es, seed=stream[0],
+                                                               salt=stream[1:])
         self.normaliser = Normaliser(self.network.n_in)
         self.steps = 0
         self.best: Individual | None = None
@@ -291,7 +302,7 @@ class Evolution:
                 for e in range(self.s.post_eval_episodes)]
 
     def _candidate_tasks(self, g: int, mean: np.ndarray, std: np.ndarray) -> list[EpisodeTask]:
-        """Generation g's episodes: its 2B candidates, then the centroid."""
+        """Generation g's episodes: its candidates, then the centroid."""
         seed = self.s.stream
         genomes = [*self.es.ask(), self.es.centroid]
         indices = [*range(len(genomes) - 1), CENTROID]

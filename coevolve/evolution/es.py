@@ -14,6 +14,7 @@ a resumed run needs no RNG state.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 from collections.abc import Mapping
@@ -101,7 +102,8 @@ def generation_noise(seed: int, generation: int, pairs: int, n_params: int,
     return rng.standard_normal((pairs, n_params))
 
 
-def _check_seed(seed: object) -> int:
+def check_seed(seed: object) -> int:
+    """A run seed as an int, or one message (an optimiser's noise is a function of it)."""
     try:
         value = operator.index(seed)  # type: ignore[arg-type]
     except TypeError:
@@ -109,6 +111,17 @@ def _check_seed(seed: object) -> int:
     if isinstance(seed, bool) or not 0 <= value < 2**63:
         raise ValueError(f"seed = {seed!r}: must be an integer in [0, 2**63)")
     return value
+
+
+def check_x0(x0: np.ndarray) -> np.ndarray:
+    """A copy of a starting point as float64, or one message naming what is wrong."""
+    theta = np.array(x0, dtype=np.float64, copy=True)
+    if theta.ndim != 1 or theta.shape[0] < 1:
+        raise ValueError(f"x0 must be a non-empty 1-D vector, got shape {theta.shape}")
+    bad = np.flatnonzero(~np.isfinite(theta))
+    if bad.size:
+        raise ValueError(f"x0[{bad[0]}] = {theta[bad[0]]} is not finite")
+    return theta
 
 
 class OpenAIES:
@@ -144,14 +157,9 @@ class OpenAIES:
             weight_decay=weight_decay,
             decay=decay,
         )
-        self.seed = _check_seed(seed)
+        self.seed = check_seed(seed)
         self.salt = tuple(int(w) for w in salt)  # e.g. the condition: another noise stream
-        theta = np.array(x0, dtype=np.float64, copy=True)
-        if theta.ndim != 1 or theta.shape[0] < 1:
-            raise ValueError(f"x0 must be a non-empty 1-D vector, got shape {theta.shape}")
-        bad = np.flatnonzero(~np.isfinite(theta))
-        if bad.size:
-            raise ValueError(f"x0[{bad[0]}] = {theta[bad[0]]} is not finite")
+        theta = check_x0(x0)
         self._theta = theta
         self._m = np.zeros_like(theta)
         self._v = np.zeros_like(theta)
@@ -159,6 +167,12 @@ class OpenAIES:
         self._noise: np.ndarray | None = None  # ε of self._generation, drawn on demand
         self._noise_generation = -1
         self._mask: np.ndarray | None = None  # the coordinates that evolve (None: all)
+
+    @classmethod
+    def from_settings(cls, x0: np.ndarray, settings: ESSettings, *, seed: int,
+                      salt: tuple[int, ...] = ()) -> OpenAIES:
+        """The optimiser of these settings (how the registry starts one)."""
+        return cls(x0, seed=seed, salt=salt, **dataclasses.asdict(settings))
 
     @property
     def n_params(self) -> int:

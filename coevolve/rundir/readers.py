@@ -117,12 +117,37 @@ def _has_interpolation(node: Any) -> bool:
     return isinstance(node, str) and "${" in node
 
 
+# config keys added after runs were first recorded, with the value every run recorded before them
+# ran with (es.name: the optimiser; OpenAI-ES was the only one), so an old run's config reads as
+# today's and a resume compares like with like
+ADDED_KEYS: dict[str, Any] = {"es.name": "openai_es"}
+
+
+def completed(cfg: dict[str, Any]) -> dict[str, Any]:
+    """`cfg` with the ADDED_KEYS it lacks, at the value it ran with (a copy where it changes)."""
+    out = cfg
+    for dotted, value in ADDED_KEYS.items():
+        *parents, key = dotted.split(".")
+        node: Any = out
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict) and key not in node:
+            out = _with(out, [*parents, key], value)
+    return out
+
+
+def _with(node: dict[str, Any], path: list[str], value: Any) -> dict[str, Any]:
+    head, *rest = path
+    return {**node, head: _with(node[head], rest, value) if rest else value}
+
+
 def resolved_config(prov: dict[str, Any] | None,
                     saved: dict[str, Any] | None) -> dict[str, Any] | None:
     """The config as the run resolved it: provenance.json's copy, else .hydra/config.yaml's (a
     saved config may hold interpolations only the run could resolve, e.g. workers =
-    ${coevolve_cores:})."""
-    return (prov or {}).get("config") or saved
+    ${coevolve_cores:}), with the keys added since it was recorded (ADDED_KEYS)."""
+    cfg = (prov or {}).get("config") or saved
+    return completed(cfg) if isinstance(cfg, dict) else cfg
 
 
 def run_config(run_dir: Path) -> dict[str, Any] | None:
@@ -262,6 +287,7 @@ def read_checkpoint(run_dir: Path, restore: Callable[[dict[str, np.ndarray]], T]
                       "generation in this directory (to the same results)")
 
 
-__all__ = ["best_dir_at", "final_at", "has_checkpoint", "read_best", "read_best_body",
-           "read_checkpoint", "read_config", "read_final", "read_final_history", "read_json",
-           "read_provenance", "read_text", "read_yaml", "resolved_config", "run_config"]
+__all__ = ["ADDED_KEYS", "best_dir_at", "completed", "final_at", "has_checkpoint", "read_best",
+           "read_best_body", "read_checkpoint", "read_config", "read_final", "read_final_history",
+           "read_json", "read_provenance", "read_text", "read_yaml", "resolved_config",
+           "run_config"]

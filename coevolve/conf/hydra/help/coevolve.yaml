@@ -1,6 +1,6 @@
 app_name: coevolve
 header: |
-  coevolve: body and brain co-evolution with OpenAI-ES on PyBullet locomotors
+  coevolve: body and brain co-evolution with OpenAI-ES (or es=sep_cmaes) on PyBullet locomotors
   (Pagliuca & Nolfi, "The Dynamic of Body and Brain Co-Evolution").
 footer: |
   Examples (`coevolve ...` is the same command as `python -m coevolve ...`):
