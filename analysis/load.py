@@ -176,10 +176,11 @@ def _tidy(frames: list[tuple[int, pd.DataFrame]], runs: pd.DataFrame, extra: lis
     return pd.concat([keys[KEY_COLUMNS], body, keys[extra]], axis=1)
 
 
-def load(dirs: Iterable[str | Path], milestone: float | None = None) -> Dataset:
-    """Load every run under `dirs` (all statuses; use `select` for the statistics' subset);
-    with `milestone`, each run as it stood when it finished that budget."""
-    dirs = [Path(d) for d in dirs]
+def load(dirs: str | Path | Iterable[str | Path], milestone: float | None = None) -> Dataset:
+    """Load every run under `dirs` (one directory or several; all statuses: use `select` for
+    the statistics' subset); with `milestone`, each run as it stood when it finished that
+    budget."""
+    dirs = [Path(dirs)] if isinstance(dirs, str | Path) else [Path(d) for d in dirs]
     problems: list[str] = []
     rows, cfgs, gen_frames, var_frames = [], [], [], []
     for run_id, path in enumerate(find_run_dirs(dirs)):
