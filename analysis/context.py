@@ -30,6 +30,9 @@ class Options:
     alpha: float = 0.05
     budget: float | None = None  # a milestone: every run as it stood when it finished this budget
     seeds: tuple[int, ...] | None = None  # only these seeds (None: every seed found)
+    #: the comparisons (a, b) of every robot's family; None: the paper's, from the conditions
+    #: present (`stats.comparisons_for`)
+    compare: tuple[tuple[str, str], ...] | None = None
 
 
 @dataclass
@@ -70,6 +73,9 @@ class Context:
             return f"{len(found)} runs found ({listed}), none included{hint}"
         if what == "variation":
             return f"{len(inc)} runs included but none has variation.csv"
+        if inc["n_generations"].gt(0).any():  # rows, but the first generation ends past the grid
+            return (f"{len(inc)} runs included but none has a generation by the grid's end "
+                    f"(the first ends at {inc['first_steps'].min():,.0f} steps)")
         return f"{len(inc)} runs included but none has generations.csv rows"
 
 
@@ -88,5 +94,6 @@ class FigureResult:
     notes: list[str] = field(default_factory=list)
 
 
-#: A figure generator: (context, output directory) → FigureResult.
-FigureGenerator = Callable[[Context, Path], FigureResult]
+#: A figure generator: (context, output directory) → FigureResult, or a list of them (a
+#: generator that draws one figure per robot and condition).
+FigureGenerator = Callable[[Context, Path], "FigureResult | list[FigureResult]"]

@@ -33,6 +33,7 @@ class Robot:
     task: Task
     label: str  # in figures and tables: 'Walker2D'
     picture: tuple[int, int] = (240, 160)  # pixels of one body in a figure of bodies
+    colour: str | None = None  # where robots share a figure ('#cc78bc'); None: a spare one
 
     @property
     def n_motors(self) -> int:
@@ -117,7 +118,7 @@ WALKER = Robot(
     # both feet at 30: the released code's 100 for the left foot is a string-compare bug
     Task("walker", power=0.4, motor_coefs=(100.0, 100.0, 30.0, 100.0, 100.0, 30.0),
          contact_links=("foot", "foot_left"), min_height=0.8, max_pitch=1.0),
-    label="Walker2D", picture=(150, 190))
+    label="Walker2D", picture=(150, 190), colour="#cc78bc")
 CHEETAH = Robot(
     "cheetah", Cheetah,
     # the paper ends the episode when head, torso, thighs or shins touch the ground; head and
@@ -126,8 +127,8 @@ CHEETAH = Robot(
          contact_links=("ffoot", "fshin", "fthigh", "bfoot", "bshin", "bthigh"),
          fall_links=("torso", "bthigh", "bshin", "fthigh", "fshin"),
          min_height=0.3, max_pitch=1.0, limit_penalty=0.1),
-    label="HalfCheetah", picture=(240, 160))
+    label="HalfCheetah", picture=(240, 160), colour="#de8f05")
 CHAIN7 = Robot("chain7", Chain7, _chain("chain7", 3, 0.001), label="7-element chain",
-               picture=(260, 160))
+               picture=(260, 160), colour="#56b4e9")  # the chains: blues
 CHAIN13 = Robot("chain13", Chain13, _chain("chain13", 6, 0.002), label="13-element chain",
-                picture=(300, 160))
+                picture=(300, 160), colour="#0173b2")
