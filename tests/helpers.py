@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -218,12 +219,12 @@ def module(name: str, *args: str, cwd: Path, env: dict[str, str] | None = None,
 
 
 def through_every_command(tmp_path: Path, overrides: Iterable[str], killed: str,
-                          env: dict[str, str] | None = None, figures: bool = True) -> Path:
+                          env: dict[str, str] | None = None) -> Path:
     """What a researcher does with a sweep of `overrides` (fixed and co-evolving runs, their
     own budget): sweep it on 2 workers; run the `killed` one (robot/condition/seed_N) again
-    alone, kill it part-way and resume it to the sweep's results; status, plan, render and
-    analysis (its tables and report on the sweep's robot; `figures`: drawn too). Returns the
-    sweep directory."""
+    alone, kill it part-way and resume it to the sweep's results; then `--help` (its robot and
+    optimiser listed), status, plan, render and analysis (its tables, report and figures, in
+    tmp_path/figures). Returns the sweep directory."""
     overrides = [*overrides, "evaluation.workers=2", "run.checkpoint_seconds=0"]
     sweep_dir = tmp_path / "sweep"
     done = module("coevolve", "-m", *overrides, f"hydra.sweep.dir={sweep_dir}", cwd=tmp_path,
@@ -244,20 +245,28 @@ def through_every_command(tmp_path: Path, overrides: Iterable[str], killed: str,
         output(resumed)[-3000:]
     assert_same_results(again, sweep_dir / killed)
 
-    shown = module("coevolve.status", str(sweep_dir), cwd=tmp_path, env=env)
-    assert shown.returncode == 0, output(shown)
-    assert shown.stdout.count("finished") >= 2, shown.stdout
-    planned = module("coevolve.plan", *[o for o in overrides if "checkpoint" not in o],
-                     "--cores", "2", cwd=tmp_path, env=env)
-    assert planned.returncode == 0 and "campaign: 2 runs" in planned.stdout, output(planned)
-    drawn = module("coevolve.render", str(sweep_dir / killed), "--size", "96x64",
-                   "--no-video", cwd=tmp_path, env=env)
-    assert drawn.returncode == 0, output(drawn)[-3000:]
-    assert (sweep_dir / killed / "render" / "body.png").is_file()
     out = tmp_path / "figures"
-    analysed = module("analysis", str(sweep_dir), "--out", str(out), "--resamples", "200",
-                      "--curve-resamples", "50", cwd=tmp_path, env=env)
-    assert analysed.returncode == 0, output(analysed)[-3000:]
+    readers = {  # independent readers of the finished sweep: run side by side (the suite's time)
+        "help": ("coevolve", "--help"),
+        "status": ("coevolve.status", str(sweep_dir)),
+        "plan": ("coevolve.plan", *[o for o in overrides if "checkpoint" not in o], "--cores", "2"),
+        "render": ("coevolve.render", str(sweep_dir / killed), "--size", "96x64", "--no-video"),
+        "analysis": ("analysis", str(sweep_dir), "--out", str(out), "--resamples", "200",
+                     "--curve-resamples", "50"),
+    }
+    with ThreadPoolExecutor(len(readers)) as pool:
+        ran = dict(zip(readers, pool.map(lambda args: module(*args, cwd=tmp_path, env=env),
+                                         readers.values()), strict=True))
+    for name, done in ran.items():
+        assert done.returncode == 0, f"{name}: {output(done)[-3000:]}"
+    groups = dict(line.split(": ", 1) for line in ran["help"].stdout.splitlines()
+                  if line.startswith(("robot: ", "es: ")))  # the config groups' choices
+    chosen = {"robot": robot, **{k: v for o in overrides for k, v in [o.split("=", 1)]
+                                 if k == "es"}}
+    assert all(v in groups[k].split(", ") for k, v in chosen.items()), ran["help"].stdout
+    assert ran["status"].stdout.count("finished") >= 2, ran["status"].stdout
+    assert "campaign: 2 runs" in ran["plan"].stdout, output(ran["plan"])
+    assert (sweep_dir / killed / "render" / "body.png").is_file()
     assert f"{robot}," in (out / "groups.csv").read_text() and (out / "report.md").is_file()
-    assert bool(list(out.glob("*.png"))) == figures, output(analysed)[-3000:]
+    assert list(out.glob("*.png")), output(ran["analysis"])[-3000:]
     return sweep_dir

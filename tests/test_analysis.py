@@ -187,7 +187,7 @@ def test_comparison_families_follow_the_paper():
 
 
 def test_unknown_robot_compares_all_pairs():
-    assert stats.comparisons_for("hopper", ["pre_evolved", "fixed", "coevolving"]) == [
+    assert stats.comparisons_for("hexapod", ["pre_evolved", "fixed", "coevolving"]) == [
         ("coevolving", "fixed"), ("pre_evolved", "fixed"), ("pre_evolved", "coevolving")]
 
 
@@ -1009,12 +1009,13 @@ def test_compare_chooses_the_families_and_names_an_unknown_condition(tmp_path, c
 def test_unknown_robots_and_conditions_get_labels_colours_and_a_place():
     from analysis import display
 
-    hopper = display.robot_display("hopper")
-    assert hopper.label == "hopper" and not hopper.evolved_bauplan and hopper.comparisons is None
+    hexapod = display.robot_display("hexapod")
+    assert hexapod.label == "hexapod" and not hexapod.evolved_bauplan
+    assert hexapod.comparisons is None
     known = [display.robot_display(r).color for r in ("walker", "cheetah", "chain7", "chain13")]
-    assert len(set(known)) == 4 and hopper.color not in known
-    assert display.ordered_robots(["hopper", "chain7", "walker", None, "ant"]) == [
-        "walker", "chain7", "ant", "hopper"]
+    assert len(set(known)) == 4 and hexapod.color not in known
+    assert display.ordered_robots(["hexapod", "chain7", "walker", None, "ant"]) == [
+        "walker", "chain7", "ant", "hexapod"]
     assert display.ordered_conditions(["body_first", "pre_evolved", "fixed"]) == [
         "fixed", "pre_evolved", "body_first"]
     late = display.condition_display("body_first")
@@ -1031,9 +1032,9 @@ def study_mix(tmp_path_factory):
     root = tmp_path_factory.mktemp("mix")
     design = {"walker": ("fixed", "coevolving", "pre_evolved"),
               "cheetah": ("fixed", "coevolving"), "chain7": ("coevolving", "pre_evolved"),
-              "hopper": ("fixed", "coevolving")}
+              "hexapod": ("fixed", "coevolving")}
     write_study(root / "runs", design, seeds={"walker": range(7), "cheetah": range(3),
-                                              "chain7": range(4), "hopper": range(3)},
+                                              "chain7": range(4), "hexapod": range(3)},
                 n_generations=12, write_best=True)
     ctx, results, report = analyse([root / "runs"], root / "out", FAST)
     return ctx, {r.key: r for r in results}, report.read_text()
@@ -1042,20 +1043,20 @@ def study_mix(tmp_path_factory):
 def test_every_figure_takes_the_robots_present(study_mix):
     ctx, figs, text = study_mix
     assert not [f.key for f in figs.values() if f.missing]
-    assert "(left to right: Walker2D, HalfCheetah, hopper)" in figs["figure2"].caption
+    assert "(left to right: Walker2D, HalfCheetah, hexapod)" in figs["figure2"].caption
     assert "(7-element chain)" in figs["figure6"].caption
-    assert figs["figure4"].notes == ["cheetah pre-evolved: no runs found"]  # not the hopper's
+    assert figs["figure4"].notes == ["cheetah pre-evolved: no runs found"]  # not the hexapod's
     assert figs["figure6"].notes == []
     # Figures 5 and 7 draw the bodies of the robots coevolve.body knows; the plugin's robot,
     # which it does not, is a note
     assert "walker n = 7, cheetah n = 3" in figs["figure5"].caption
-    assert any(n.startswith("hopper: its bodies cannot be drawn") for n in figs["figure5"].notes)
+    assert any(n.startswith("hexapod: its bodies cannot be drawn") for n in figs["figure5"].notes)
     assert figs["figure7"].paths and "chain7 n = 4" in figs["figure7"].caption
     per_seed = [k for k in figs if k.startswith("runs_")]
     assert per_seed == ["runs_walker_fixed", "runs_walker_coevolving", "runs_walker_pre_evolved",
                         "runs_cheetah_fixed", "runs_cheetah_coevolving",
                         "runs_chain7_coevolving", "runs_chain7_pre_evolved",
-                        "runs_hopper_fixed", "runs_hopper_coevolving"]
+                        "runs_hexapod_fixed", "runs_hexapod_coevolving"]
     assert all([p.suffix for p in figs[k].paths] == [".png"] for k in per_seed)
     for key in per_seed:
         assert f"]({key}.png)" in text
@@ -1065,7 +1066,7 @@ def test_several_robots_in_the_tables_in_display_order(study_mix):
     ctx, figs, text = study_mix
     from analysis.claims import claims_table
 
-    assert list(dict.fromkeys(ctx.groups["robot"])) == ["walker", "cheetah", "chain7", "hopper"]
+    assert list(dict.fromkeys(ctx.groups["robot"])) == ["walker", "cheetah", "chain7", "hexapod"]
     families = {(r, a, b): n for r, a, b, n in ctx.comparisons[
         ["robot", "a", "b", "family_size"]].drop_duplicates().itertuples(index=False)}
     assert families == {("walker", "coevolving", "fixed"): 3,
@@ -1073,10 +1074,10 @@ def test_several_robots_in_the_tables_in_display_order(study_mix):
                         ("walker", "pre_evolved", "fixed"): 3,
                         ("cheetah", "coevolving", "fixed"): 1,
                         ("chain7", "coevolving", "pre_evolved"): 1,
-                        ("hopper", "coevolving", "fixed"): 1}
+                        ("hexapod", "coevolving", "fixed"): 1}
     claims = claims_table(ctx)
-    assert list(dict.fromkeys(claims["robot"])) == ["walker", "cheetah", "chain7", "hopper"]
-    assert set(claims.loc[claims["robot"] == "hopper", "figure"]) == {"Fig. 3"}  # rates only
+    assert list(dict.fromkeys(claims["robot"])) == ["walker", "cheetah", "chain7", "hexapod"]
+    assert set(claims.loc[claims["robot"] == "hexapod", "figure"]) == {"Fig. 3"}  # rates only
     assert "chain7: co-evolving beats pre-evolved" in set(claims["claim"])
     # the seeds figure: a panel per comparison, a line per robot that made it
     assert figs["seeds"].paths and "Seeds a significant result would need" in text

@@ -1,6 +1,7 @@
 """Optimisers behind one interface: the registry, the config group es=<name> (a run recorded
-before it existed reads as OpenAI-ES), the plan's episodes per generation, and separable
-CMA-ES through every command a run goes through."""
+before it existed reads as OpenAI-ES), the plan's episodes per generation, a plugin optimiser
+(docs/extending.md's). Separable CMA-ES through every command a run goes through:
+tests/test_example_plugin.py (one sweep of the example robot under it)."""
 
 from __future__ import annotations
 
@@ -10,18 +11,10 @@ import shutil
 
 import numpy as np
 import pytest
-from helpers import (
-    ROOT,
-    compose,
-    generations,
-    load_npz,
-    module,
-    output,
-    through_every_command,
-)
+from helpers import ROOT, assert_same_results, compose, generations, load_npz, run_inprocess
 from omegaconf import OmegaConf
 
-from coevolve import plan
+from coevolve import plan, runner
 from coevolve.config import typed
 from coevolve.evolution import optimisers
 from coevolve.evolution.cmaes import SepCMASettings
@@ -73,10 +66,10 @@ def test_the_plan_counts_the_optimisers_episodes_per_generation(overrides, episo
     assert job.episodes_per_generation == episodes
 
 
-@pytest.mark.slow
 def test_a_run_recorded_before_optimisers_were_registered_is_still_openai_es(tmp_path):
     """A committed study run (its config has no es.name) is the same experiment under today's
-    code: re-running its command finds it finished; es=sep_cmaes is another experiment."""
+    code: its command, or its saved config, finds it finished; es=sep_cmaes is another
+    experiment, refused with the key named."""
     if not (STUDY_RUN / "final.json").is_file():
         pytest.skip("no committed study run")
     run = tmp_path / "run"
@@ -84,28 +77,13 @@ def test_a_run_recorded_before_optimisers_were_registered_is_still_openai_es(tmp
     recorded = json.loads((run / "provenance.json").read_text())
     assert "name" not in recorded["config"]["es"]
     command = [*recorded["overrides"], f"budget.steps={recorded['budget_steps']}"]  # extended
-    same = module("coevolve", *command, f"hydra.run.dir={run}", cwd=tmp_path)
-    assert same.returncode == 0 and "already finished" in output(same), output(same)[-2000:]
-    again = module("coevolve", "--config-dir", str(run / ".hydra"), "--config-name", "config",
-                   f"hydra.run.dir={run}", cwd=tmp_path)  # its saved config, repeated
-    assert again.returncode == 0 and "already finished" in output(again), output(again)[-2000:]
+    assert run_inprocess(run, command)["status"] == "already finished"
+    saved = OmegaConf.load(run / ".hydra" / "config.yaml")  # its saved config, repeated
+    assert "name" not in saved.es
+    assert runner.run(typed(saved), run, [])["status"] == "already finished"
     cma = [o for o in command if not o.startswith("es.")] + ["es=sep_cmaes"]  # no es.decay
-    other = module("coevolve", *cma, f"hydra.run.dir={run}", cwd=tmp_path)
-    assert other.returncode != 0
-    assert "es.name: 'openai_es' -> 'sep_cmaes'" in output(other), output(other)[-2000:]
-
-
-@pytest.mark.slow
-def test_sep_cmaes_goes_through_every_command(tmp_path):
-    sweep = through_every_command(
-        tmp_path, ["robot=walker", "condition=fixed,coevolving", "es=sep_cmaes", "es.popsize=8",
-                   "budget.steps=1500"], killed="walker/coevolving/seed_0")
-    run = sweep / "walker" / "coevolving" / "seed_0"
-    state = load_npz(run / "checkpoint.npz")
-    assert {"es_mean", "es_sigma", "es_variances"} <= set(state)  # sep-CMA-ES's own state
-    assert float(state["es_sigma"]) != 0.02 and not np.all(state["es_variances"] == 1.0)
-    assert {r["episodes"] for r in generations(run)} == {"12"}  # 8 candidates, the mean, 3
-    # post-evaluations
+    with pytest.raises(runner.RunError, match="es.name: 'openai_es' -> 'sep_cmaes'"):
+        run_inprocess(run, cma)
 
 
 def test_the_checkpoint_of_openai_es_keeps_its_keys():
@@ -124,8 +102,6 @@ def test_the_optimiser_of_docs_extending_runs(tmp_path, monkeypatch):
     import re
     import sys
     import types
-
-    from helpers import assert_same_results, run_inprocess
 
     page = (ROOT / "docs" / "extending.md").read_text().split("## An optimiser", 1)[1]
     source = re.search(r"```python\n(.*?)```", page, re.S).group(1)

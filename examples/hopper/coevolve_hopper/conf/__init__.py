@@ -1,0 +1,1 @@
+"""Config group files of the Hopper plugin (entry point coevolve.conf: hopper)."""
