@@ -14,10 +14,12 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
+
+from coevolve import rundir
 
 from .load import KEY_COLUMNS, Dataset, load
 
@@ -54,8 +56,7 @@ def write(data: Dataset, out: Path, fmt: str = "csv") -> list[Path]:
     return written
 
 
-def export(dirs: str | Path | Iterable[str | Path], out: str | Path,
-           fmt: str = "csv") -> list[Path]:
+def export(dirs: rundir.Dirs, out: str | Path, fmt: str = "csv") -> list[Path]:
     """Load every run under `dirs` and write its tidy tables into `out`."""
     return write(load(dirs), Path(out), fmt)
 

@@ -9,7 +9,7 @@ file, or whose config, provenance and directory name disagree on what it is, is 
 from __future__ import annotations
 
 import json
-from collections.abc import Collection, Iterable, Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,7 +49,7 @@ class Dataset:
     sources: list[Path] = field(default_factory=list)
 
 
-def find_run_dirs(dirs: Iterable[str | Path]) -> list[Path]:
+def find_run_dirs(dirs: rundir.Dirs) -> list[Path]:
     """Every run directory under `dirs` (`coevolve.rundir.find_runs`)."""
     return rundir.find_runs(dirs)
 
@@ -176,11 +176,11 @@ def _tidy(frames: list[tuple[int, pd.DataFrame]], runs: pd.DataFrame, extra: lis
     return pd.concat([keys[KEY_COLUMNS], body, keys[extra]], axis=1)
 
 
-def load(dirs: str | Path | Iterable[str | Path], milestone: float | None = None) -> Dataset:
-    """Load every run under `dirs` (one directory or several; all statuses: use `select` for
-    the statistics' subset); with `milestone`, each run as it stood when it finished that
+def load(dirs: rundir.Dirs, milestone: float | None = None) -> Dataset:
+    """Load every run under `dirs` (a directory, or a list of them; all statuses: use `select`
+    for the statistics' subset); with `milestone`, each run as it stood when it finished that
     budget."""
-    dirs = [Path(dirs)] if isinstance(dirs, str | Path) else [Path(d) for d in dirs]
+    dirs = rundir.as_dirs(dirs)
     problems: list[str] = []
     rows, cfgs, gen_frames, var_frames = [], [], [], []
     for run_id, path in enumerate(find_run_dirs(dirs)):
@@ -223,6 +223,9 @@ class Selection:
     include_unfinished: bool
 
 
+SEED_NOT_CHOSEN = "seed not among the analysed seeds (--seeds)"  # runs.csv's reason for them
+
+
 def select(data: Dataset, include_unfinished: bool = False,
            seeds: Collection[int] | None = None) -> Selection:
     """Finished runs only by default; with `include_unfinished`, failed and unfinished runs too;
@@ -239,7 +242,7 @@ def select(data: Dataset, include_unfinished: bool = False,
     chosen = runs["seed"].isin(list(seeds)) if seeds is not None else pd.Series(True, runs.index)
     keep = known & sound & chosen & (runs["status"].eq(FINISHED) | include_unfinished)
     included, excluded = runs[keep], runs[~keep].copy()
-    excluded.loc[~chosen[~keep], "reason"] = "seed not among the analysed seeds (--seeds)"
+    excluded.loc[~chosen[~keep], "reason"] = SEED_NOT_CHOSEN
     excluded.loc[~known[~keep], "reason"] = "robot or condition unknown (no config/provenance)"
     damaged = ~sound[~keep]
     excluded.loc[damaged, "reason"] = excluded.loc[damaged, "problem"]

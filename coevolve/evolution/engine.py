@@ -1,11 +1,11 @@
 """One evolutionary run: an optimiser over the genome (OpenAI-ES by default, es=<name> another
 registered one), generation by generation, to a step budget.
 
-Per generation (es-network.md §1.2): normaliser statistics, the genes the condition evolves now,
-the optimiser's candidates (OpenAI-ES: 2B mirrored ones) and its centroid (one episode each), the
-optimiser's update, a post-evaluation of
-the generation's best (best candidate, or the centroid if it scored higher) over fixed episodes,
-and the best individual so far by post-evaluation.
+Per generation (docs/evolution.md, One generation): normaliser statistics, the genes the
+condition evolves now, the optimiser's candidates (OpenAI-ES: 2B mirrored ones) and its centroid
+(one episode each), the optimiser's update, a post-evaluation of the generation's best (best
+candidate, or the centroid if it scored higher) over fixed episodes, and the best individual so
+far by post-evaluation.
 Every episode counts toward the budget; the run stops at the end of the generation that crosses it
 and re-tests its best individual on fresh episodes.
 
