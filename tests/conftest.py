@@ -27,3 +27,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         group = "slurm" if item.get_closest_marker("slurm") else item.module.__name__
         item.add_marker(pytest.mark.xdist_group(group))
+    # the Slurm tests first: one worker goes through them, mostly waiting on Slurm's timers,
+    # while the other takes the modules; last, they would run alone
+    items.sort(key=lambda item: item.get_closest_marker("slurm") is None)

@@ -449,23 +449,12 @@ def _release_requeued(slurm) -> None:
             slurm.run("scontrol", "update", f"JobId={job_id}", "StartTime=now", check=False)
 
 
-@pytest.mark.slurm
-def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_run(
-        slurm, tmp_path):
-    """A run needing a few minutes under Slurm's one-minute limit: before each time limit
-    Slurm sends USR2 (signal_delay_s), submitit requeues the job, the run records it requeued
-    and stops; the requeued job resumes it from its checkpoint. It ends with the rows of an
-    uninterrupted run; coevolve.status shows it requeued, then running, then finished; the
-    summary counts the requeues."""
-    sweep_dir, reference = tmp_path / "multirun", tmp_path / "reference"
+def _sweep_through_requeues(slurm, sweep_dir: Path, env: dict[str, str],
+                            log: Path) -> tuple[int, list[str]]:
+    """The one-job Slurm sweep of REQUEUED_RUN under a one-minute limit, watched to its end:
+    its exit code, and what coevolve.status said of the run (each change once)."""
     run = sweep_dir / "walker" / "fixed" / "seed_0"
-    env = {**slurm.env(), "PYTHONPATH": cli_env()["PYTHONPATH"]}
-    env.pop("HYDRA_FULL_ERROR", None)
-    alone = subprocess.Popen([sys.executable, "-m", "coevolve", *REQUEUED_RUN,
-                              f"hydra.run.dir={reference}"], cwd=tmp_path, env=cli_env(),
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    log = tmp_path / "sweep.log"
-    states: list[str] = []  # what coevolve.status said, each change once
+    states: list[str] = []
     with log.open("w") as out:
         proc = subprocess.Popen([sys.executable, "-m", "coevolve", "-m", "hydra/launcher=slurm",
                                  "hydra.launcher.timeout_min=1",
@@ -473,7 +462,8 @@ def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_
                                  "hydra.launcher.max_num_timeout=30",
                                  "hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=1",
                                  *REQUEUED_RUN, f"hydra.sweep.dir={sweep_dir}"],
-                                cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT)
+                                cwd=sweep_dir.parent, env=env, stdout=out,
+                                stderr=subprocess.STDOUT)
         try:
             deadline = time.monotonic() + 900
             while proc.poll() is None:
@@ -487,9 +477,43 @@ def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_
         finally:
             if proc.poll() is None:
                 proc.kill()
-            alone.wait(timeout=600)
+                proc.wait()
+    return proc.returncode, states
+
+
+def _read_requeue_as_failed(output: str) -> bool:
+    """submitit's driver read a job Slurm was requeueing as FAILED (sacct, fed by slurmdbd,
+    can show the ended attempt before the requeue) and gave up on it: docs/slurm.md."""
+    return "DUE TO JOB REQUEUE" in output and "(state: FAILED)" in output
+
+
+@pytest.mark.slurm
+def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_run(
+        slurm, tmp_path):
+    """A run needing a few minutes under Slurm's one-minute limit: before each time limit
+    Slurm sends USR2 (signal_delay_s), submitit requeues the job, the run records it requeued
+    and stops; the requeued job resumes it from its checkpoint. It ends with the rows of an
+    uninterrupted run; coevolve.status shows it requeued, then running, then finished; the
+    summary counts the requeues. Once, when submitit's driver misreads a requeue (a race of
+    its own, docs/slurm.md), the sweep is tried again in a fresh directory."""
+    reference = tmp_path / "reference"
+    env = {**slurm.env(), "PYTHONPATH": cli_env()["PYTHONPATH"]}
+    env.pop("HYDRA_FULL_ERROR", None)
+    alone = subprocess.Popen([sys.executable, "-m", "coevolve", *REQUEUED_RUN,
+                              f"hydra.run.dir={reference}"], cwd=tmp_path, env=cli_env(),
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        for attempt in (1, 2):
+            sweep_dir, log = tmp_path / f"multirun{attempt}", tmp_path / f"sweep{attempt}.log"
+            rc, states = _sweep_through_requeues(slurm, sweep_dir, env, log)
+            if rc == 0 or attempt == 2 or not _read_requeue_as_failed(log.read_text()):
+                break
+            slurm.cancel_all()
+    finally:
+        alone.wait(timeout=600)
+    run = sweep_dir / "walker" / "fixed" / "seed_0"
     output = log.read_text()
-    assert proc.returncode == 0, output[-3000:] + slurm.log_tails()
+    assert rc == 0, output[-3000:] + slurm.log_tails()
     assert alone.returncode == 0, alone.stderr.read()[-3000:]
     states.append(status.collect([sweep_dir])[0].state)
     p = prov(run)
