@@ -29,6 +29,7 @@ def main() -> None:
     parser.add_argument("--out", default="bench.json", type=Path)
     args = parser.parse_args()
     figures: dict[str, float | str] = {"machine": platform.platform(), "started": time.ctime()}
+    began = time.perf_counter()  # wall seconds of each section and of all: the 10-minute budget
     for name in args.only or SECTIONS:
         try:
             module = importlib.import_module(f"bench.{name}")
@@ -39,7 +40,11 @@ def main() -> None:
             continue
         print(f"== {name}")
         long = {"long": args.long} if "long" in inspect.signature(module.run).parameters else {}
+        started = time.perf_counter()
         figures.update(module.run(quick=args.quick, **long))
+        figures[f"bench_seconds_{name}"] = round(time.perf_counter() - started, 1)
+        print(f"[{name}] {figures[f'bench_seconds_{name}']:.0f} s")
+    figures["bench_seconds"] = round(time.perf_counter() - began, 1)
     args.out.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
     print(f"wrote {args.out}")
 
