@@ -74,12 +74,8 @@ def _lacks(robot: Robot) -> list[str]:
 ROBOTS: Registry[Robot] = Registry("robot", "coevolve.robots", Robot, _lacks)
 
 
-def robot(name: str) -> Robot:
-    return ROBOTS.get(name)
-
-
-def names() -> tuple[str, ...]:
-    return ROBOTS.names()
+robot = ROBOTS.get  # the robot registered under a name, or one message listing them
+names = ROBOTS.names
 
 
 def make_body(name: str, squash: str = "tanh", **options: float) -> Body:

@@ -84,12 +84,8 @@ CONDITIONS: Registry[Condition] = Registry("condition", "coevolve.conditions", C
                                            unique=("salt",))
 
 
-def condition(name: str) -> Condition:
-    return CONDITIONS.get(name)
-
-
-def names() -> tuple[str, ...]:
-    return CONDITIONS.names()
+condition = CONDITIONS.get  # the condition registered under a name, or one message listing them
+names = CONDITIONS.names
 
 
 # ---------------------------------------------------------------------- the paper's conditions

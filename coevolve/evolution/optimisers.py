@@ -100,12 +100,8 @@ def _lacks(optimiser: Optimiser) -> list[str]:
 OPTIMISERS: Registry[Optimiser] = Registry("optimiser", "coevolve.optimisers", Optimiser, _lacks)
 
 
-def optimiser(name: str) -> Optimiser:
-    return OPTIMISERS.get(name)
-
-
-def names() -> tuple[str, ...]:
-    return OPTIMISERS.names()
+optimiser = OPTIMISERS.get  # the optimiser registered under a name, or one message listing them
+names = OPTIMISERS.names
 
 
 def settings_of(es: Mapping[str, Any]) -> tuple[Optimiser, Any]:
