@@ -68,11 +68,12 @@ def killed(run_dir: Path, rows: int = 4) -> Path:
 
 
 def one_error_line(text: str) -> str:
-    """The error a user sees: no traceback, and its message on one line."""
+    """The error a user sees: no traceback, and its message on one line (Hydra's own lines and
+    log records aside; pybullet's build banner is silenced, so it would count)."""
     assert "Traceback" not in text, text[-3000:]
     lines = [line for line in text.splitlines()
-             if line and not line.startswith(("pybullet build time", "Set the environment",
-                                                "Error executing job", "["))]
+             if line and not line.startswith(("Set the environment", "Error executing job",
+                                                "["))]
     assert len(lines) == 1, lines
     return lines[0]
 
