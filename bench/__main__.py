@@ -1,4 +1,7 @@
-"""Run every benchmark section and write one flat JSON object of named figures (bench.json)."""
+"""Run every benchmark section and write one flat JSON object of named figures (bench.json).
+
+The default run fits in 10 minutes of a 2-core machine (bench_seconds says how long it took);
+`--long` adds the figures that take minutes each."""
 
 from __future__ import annotations
 
@@ -24,7 +27,8 @@ def main() -> None:
     parser.add_argument("--long", action="store_true",
                         default=os.environ.get("COEVOLVE_BENCH_LONG", "0") == "1",
                         help="also the figures that take minutes: memory over 100,000 rebuilds, "
-                        "walker runs to 1e6 steps on 2 workers (COEVOLVE_BENCH_LONG=1 too)")
+                        "chain7's real-run efficiency and episode split, walker runs to 1e6 steps "
+                        "on 2 workers (COEVOLVE_BENCH_LONG=1 too)")
     parser.add_argument("--only", nargs="*", choices=SECTIONS, help="run only these sections")
     parser.add_argument("--out", default="bench.json", type=Path)
     args = parser.parse_args()

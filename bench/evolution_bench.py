@@ -1,8 +1,10 @@
 """Speed of whole generations: worker scaling, the ES's own share, and the engine's overhead.
 
 Generations of full-length episodes (1000 steps each) come from `chain7`: a chain never falls, so
-every one of its 44 episodes a generation (2·20 candidates, the centroid, 3 post-evaluations) runs
-to the step limit and a generation is always 44,000 steps. Walker and cheetah episodes end early
+every one of its 14 episodes a generation (2·5 candidates, the centroid, 3 post-evaluations) runs
+to the step limit and a generation is always 14,000 steps (5 pairs, not the 20 of a real run: the
+per-episode costs are the same, the packing bound is 2.0 either way, and the section takes a third
+of the time, which keeps `make bench` within 10 minutes). Walker and cheetah episodes end early
 under a random brain, which would make generations short and uneven.
 
 Figures (medians over generations; each run is a real `Evolution` writing a real run directory).
@@ -15,8 +17,8 @@ processes put on the shared cores falls on both alike:
 * ``generation_overhead_ratio``: generation wall time ÷ (its episodes' simulation time ÷ workers),
   2 workers: 1.0 would be perfect packing with no engine or IPC cost.
 * ``workers2_packing_bound``: the best speedup the generation's structure allows on 2 workers:
-  its two batches (2·20 candidates + centroid, then 3 post-evaluations) are each waited for, so
-  44 episodes take ceil(41/2) + ceil(3/2) = 23 rounds instead of 22: 44/23 = 1.913.
+  a steady generation's post-evaluation runs in one batch with the next generation's candidates
+  (3 + 2·5 + 1 = 14 episodes), so 2 workers need ceil(14/2) = 7 rounds: 14/7 = 2.0.
 * ``episode_slowdown_2workers``: seconds of simulation per episode (as the workers time them)
   with 2 workers ÷ with 1: what a second busy core costs each episode on this (shared) machine.
   ``workers2_speedup`` = 2 / (``generation_overhead_ratio`` × this), up to the ES's share.
@@ -146,8 +148,8 @@ def _med(xs: list[float]) -> float:
 def run(quick: bool = False, long: bool = False) -> dict[str, float]:
     """Time generations with 1 and 2 workers (and, with `long`, walker runs to 1e6 steps)."""
     load_before = os.getloadavg()[0]
-    gens = 2  # repeats of the alternating pair of generations
-    pairs = 5 if quick else 20  # quick: 14 episodes a generation instead of 44
+    gens = 1 if quick else 2  # repeats of the alternating pair of generations
+    pairs = 5  # 14 episodes a generation
     runs, speedups = _alternating(gens, pairs)
     one, two = runs[1], runs[2]
     episodes = settings_for(FULL_ROBOT, "coevolving", 2, 1,

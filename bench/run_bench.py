@@ -3,15 +3,18 @@
 A run early in evolution (and all of a reduced-scale study) has episodes of ~20–100 steps, so what
 each episode pays once (a fresh world, the ground, the body's MJCF, finding its joints, the joint
 perturbation, the policy's set-up, the messages to and from a worker) weighs as much as the
-physics. Figures (medians over 3 walker and 2 chain7 repeats):
+physics. Figures (medians over 3 walker and, with ``--long``, 2 chain7 repeats; chain7's
+1000-step episodes make its figures take ~9 minutes, so the day-to-day `make bench` has the
+walker's only):
 
 * ``run_efficiency_<robot>_<condition>``: env steps/s of a real run (`Evolution` writing a run
   directory, 1 worker, seed 0, generations after the first two and before the last, i.e. at a
   steady generation rate) ÷ the bare-loop steps/s of the same robot (world_bench's bare loop:
-  torque call and `stepSimulation` only), run for 1,000 steps after each generation, so that a
+  torque call and `stepSimulation` only), run for 300 steps after each generation, so that a
   slow phase of the shared machine falls on both alike. ``run_efficiency_<robot>`` is the lower
-  condition. Each run is made with the compiled loop (the default; these names) and with the
-  Python loop (``…_python``: what every run did before issue 18), alternately.
+  condition. Each run is made with the compiled loop (the default; these names) and, with
+  ``--long``, with the Python loop too (``…_python``: what every run did before issue 18),
+  alternately.
   Seconds are CPU seconds of this process (a 1-worker run is one single-threaded process), so
   colleagues' jobs on the shared cores do not count; on a quiet machine they are wall seconds.
   Walker runs as a researcher runs it (20 pairs); chain7 with 5 pairs (its 1000-step episodes make
@@ -47,19 +50,20 @@ from coevolve.world.compiled import LOOPS
 from coevolve.world.episode import motor_torques
 
 ROBOTS = ("walker", "chain7")
+LONG_ONLY = ("chain7",)  # robots measured with --long only (minutes of 1000-step episodes)
 CONDITIONS = ("fixed", "coevolving")
-# (budget, extra overrides) of the timed run; budgets give ~14 walker and 4 chain7 generations
+# (budget, extra overrides) of the timed run; budgets give ~12 walker and 4 chain7 generations
 RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
-    "walker": (40_000, ()),
+    "walker": (20_000, ()),
     "chain7": (42_001, ("es.pairs=5",)),
 }
 QUICK_RUNS: dict[str, tuple[int, tuple[str, ...]]] = {
-    "walker": (20_000, ()),
+    "walker": (10_000, ()),
     "chain7": (24_001, ("es.pairs=2",)),
 }
 REPEATS = {"walker": 3, "chain7": 2}  # of each run (chain7's take 15 s each)
 WARMUP = 2  # generations left out at the start (the first also runs its own candidates)
-BARE_SLICE = 1000  # bare-loop steps after each generation
+BARE_SLICE = 300  # bare-loop steps after each generation
 # the parts of an episode's start, as the Simulator's build steps and the evaluator name them
 SIM_PARTS = ("reset_world", "add_plane", "remove_body", "restart", "load", "scan", "perturb")
 PARTS = ("reset_world", "add_plane", "remove_body", "restart", "plan", "load", "scan", "perturb",
@@ -216,18 +220,20 @@ def physics_cost_ratio(robot: str, condition: str, episodes: int) -> float:
 
 
 # ------------------------------------------------------------------------------------- run
-def run(quick: bool = False) -> dict[str, float]:
-    """Real-run efficiency of walker and chain7 (fixed, co-evolving; both loops) and the
-    per-episode split."""
+def run(quick: bool = False, long: bool = False) -> dict[str, float]:
+    """Real-run efficiency of the walker (and, with `long`, chain7), fixed and co-evolving, on
+    both loops, and the per-episode split."""
+    robots = [r for r in ROBOTS if long or r not in LONG_ONLY]
+    loops = LOOPS if long else ("compiled",)  # the Python loop's runs: issue 18's before
     ratios: dict[tuple[str, str, str], list[float]] = {}
     rates: dict[tuple[str, str, str], list[float]] = {}
     bares: dict[str, list[float]] = {}
     for rep in range(max(REPEATS.values())):
-        for robot in ROBOTS:
+        for robot in robots:
             if rep >= (1 if quick else REPEATS[robot]):
                 continue
             for condition in CONDITIONS:
-                for loop in LOOPS:
+                for loop in loops:
                     rate, bare = efficiency(_settings(robot, condition, quick, loop))
                     key = (robot, condition, loop)
                     bares.setdefault(robot, []).append(bare)
@@ -235,11 +241,11 @@ def run(quick: bool = False) -> dict[str, float]:
                     ratios.setdefault(key, []).append(rate / bare)
     figures: dict[str, float] = {}
     print("real runs, 1 worker, medians of " + ", ".join(
-        f"{1 if quick else n} ({robot})" for robot, n in REPEATS.items())
+        f"{1 if quick else REPEATS[robot]} ({robot})" for robot in robots)
         + " repeats: env steps/s ÷ bare-loop steps/s")
-    for robot in ROBOTS:
+    for robot in robots:
         figures[f"run_bare_steps_per_s_{robot}"] = round(statistics.median(bares[robot]), 1)
-        for loop in LOOPS:
+        for loop in loops:
             tail = "" if loop == "compiled" else f"_{loop}"
             for condition in CONDITIONS:
                 key = (robot, condition, loop)
@@ -253,7 +259,7 @@ def run(quick: bool = False) -> dict[str, float]:
                 figures[f"run_efficiency_{robot}_{c}{tail}"] for c in CONDITIONS)
     print("physics of real episodes (their torques, bare loop) ÷ of random torques, per step: "
           "a run's efficiency is at most 1 / this")
-    for robot in ROBOTS:
+    for robot in robots:
         for condition in CONDITIONS:
             ratio = physics_cost_ratio(robot, condition, 6 if quick or robot != "walker"
                                        else 200)
@@ -261,7 +267,7 @@ def run(quick: bool = False) -> dict[str, float]:
             print(f"  {robot:7} {condition:11} {ratio:.3f}  (efficiency at most {1 / ratio:.3f})")
     print("per-episode overhead, ms (share of the parts' sum); transfer is paid with >= 2 "
           "workers")
-    for robot in ROBOTS:
+    for robot in robots:
         for condition in CONDITIONS:
             ms = episode_parts(robot, condition, 20 if quick or robot != "walker" else 300)
             total = sum(ms.values())
