@@ -114,7 +114,7 @@ MILESTONE ?= $(STUDY_STEPS)
 results: ## every figure and table of docs/results.md, from the committed runs under results/
 	$(PY) -m analysis.ablation $(RESULTS)/decay --key es.decay --out docs/results/decay
 	$(PY) -m analysis $(RESULTS)/study --budget $(MILESTONE) $(if $(RESULT_SEEDS),--seeds $(RESULT_SEEDS)) --out docs/results
-	$(PY) -m analysis.showcase $(RESULTS)/study --budget $(MILESTONE) --out docs/results/robots
+	$(PY) -m analysis.showcase $(RESULTS)/study --budget $(MILESTONE) $(if $(RESULT_SEEDS),--seeds $(RESULT_SEEDS)) --out docs/results/robots
 	$(PY) -m analysis.embed docs/results.md
 
 figures: ## statistics, figures and report.md from sweeps (SWEEPS="dir ..."; default multirun/paper if present, else multirun/demo)

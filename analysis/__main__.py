@@ -9,24 +9,7 @@ from collections.abc import Sequence
 from coevolve import numerics
 
 from .context import Options
-
-
-def parse_seeds(text: str) -> tuple[int, ...]:
-    """`0-9`, `0,2,5-7` -> the seeds, ascending; anything else is one clear error."""
-    seeds: set[int] = set()
-    for part in text.split(","):
-        lo, sep, hi = part.strip().partition("-")
-        try:
-            first, last = int(lo), int(hi if sep else lo)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{text!r}: seeds are non-negative integers and ranges, e.g. 0-9 or 0,2,5-7"
-            ) from None
-        if first < 0 or last < first:
-            raise argparse.ArgumentTypeError(f"{part.strip()!r}: a range runs from a seed >= 0 "
-                                             "up to a larger one, e.g. 0-9")
-        seeds.update(range(first, last + 1))
-    return tuple(sorted(seeds))
+from .load import parse_seeds
 
 
 def parser() -> argparse.ArgumentParser:

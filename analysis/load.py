@@ -8,6 +8,7 @@ file, or whose config, provenance and directory name disagree on what it is, is 
 
 from __future__ import annotations
 
+import argparse
 import json
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
@@ -221,6 +222,25 @@ class Selection:
     excluded: pd.DataFrame
     warnings: list[str]
     include_unfinished: bool
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """`0-9`, `0,2,5-7` -> the seeds, ascending (the --seeds option of analysis and its
+    showcase); anything else is one clear error."""
+    seeds: set[int] = set()
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
+            first, last = int(lo), int(hi if sep else lo)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: seeds are non-negative integers and ranges, e.g. 0-9 or 0,2,5-7"
+            ) from None
+        if first < 0 or last < first:
+            raise argparse.ArgumentTypeError(f"{part.strip()!r}: a range runs from a seed >= 0 "
+                                             "up to a larger one, e.g. 0-9")
+        seeds.update(range(first, last + 1))
+    return tuple(sorted(seeds))
 
 
 SEED_NOT_CHOSEN = "seed not among the analysed seeds (--seeds)"  # runs.csv's reason for them

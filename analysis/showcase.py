@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -54,11 +54,12 @@ class MovedOn(RuntimeError):
     """Runs have a newer best individual than the milestone asked for (extended since)."""
 
 
-def analysed_runs(dirs: rundir.Dirs, milestone: float | None = None
-                  ) -> tuple[pd.DataFrame, dict[str, Run]]:
+def analysed_runs(dirs: rundir.Dirs, milestone: float | None = None,
+                  seeds: Collection[int] | None = None) -> tuple[pd.DataFrame, dict[str, Run]]:
     """Every finished run (with `milestone`: as it stood then, its best individual and re-test
-    of then, kept under milestones/ when it was extended since), by path."""
-    runs = load.select(load.load(dirs, milestone)).included
+    of then, kept under milestones/ when it was extended since; with `seeds`: of those seeds,
+    as the statistics beside it), by path."""
+    runs = load.select(load.load(dirs, milestone), seeds=seeds).included
     out, moved = {}, []
     for _, r in runs.iterrows():
         run = load_run(r["path"])
@@ -175,9 +176,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", default="figures/showcase", type=Path)
     p.add_argument("--budget", type=float, default=None, metavar="STEPS",
                    help="a milestone: the runs as they stood when they finished this budget")
+    p.add_argument("--seeds", type=load.parse_seeds, default=None, metavar="SEEDS",
+                   help="only these seeds, e.g. 0-9 (as python -m analysis --seeds; default: "
+                   "every seed found)")
     args = p.parse_args(argv)
     try:
-        runs, played_runs = analysed_runs(args.dirs, args.budget)
+        runs, played_runs = analysed_runs(args.dirs, args.budget, args.seeds)
         episodes = episodes_table(runs, played_runs)
     except MovedOn as err:
         print(f"analysis.showcase: {err}")

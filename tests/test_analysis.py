@@ -1109,16 +1109,14 @@ def test_seeds_needed_per_robot_and_comparison(study_mix):
 
 def test_seeds_option_keeps_a_milestone_of_the_first_seeds(tmp_path):
     """A study that added seeds later still reports its first seeds alone (--seeds 0-1)."""
-    from analysis.__main__ import parse_seeds
-
     write_sweep(tmp_path, robots=("walker",), conditions=("fixed", "coevolving"), seeds=range(4))
     data = load.load([tmp_path])
-    sel = load.select(data, seeds=parse_seeds("0-1"))
+    sel = load.select(data, seeds=load.parse_seeds("0-1"))
     assert sorted(set(sel.included["seed"])) == [0, 1]
     left = sel.excluded[sel.excluded["seed"] >= 2]
     assert len(left) == 4 and left["reason"].str.contains("--seeds").all()
-    assert parse_seeds("0,2,5-7") == (0, 2, 5, 6, 7)
+    assert load.parse_seeds("0,2,5-7") == (0, 2, 5, 6, 7)
     with pytest.raises(argparse.ArgumentTypeError, match="e.g. 0-9"):
-        parse_seeds("a-b")
+        load.parse_seeds("a-b")
     with pytest.raises(argparse.ArgumentTypeError, match="larger"):
-        parse_seeds("5-2")
+        load.parse_seeds("5-2")

@@ -367,6 +367,17 @@ def test_showcase_replays_every_retest_and_draws_the_best_run(sweep, tmp_path):
         len(frames) == int(typical["steps"]) // showcase.GIF_EVERY + 1
 
 
+def test_showcase_takes_the_seeds_the_statistics_take(sweep, tmp_path):
+    """`--seeds` as in `python -m analysis`: a study's milestone page shows the same runs in its
+    tables and its pictures (seeds added later stay out of both)."""
+    from analysis import showcase
+
+    out = tmp_path / "show"
+    assert showcase.main([str(sweep), "--out", str(out), "--seeds", "1"]) == 0
+    episodes = pd.read_csv(out / "episodes.csv")
+    assert set(episodes["seed"]) == {1} and len(episodes) == 10
+
+
 def test_showcase_of_a_damaged_best_individual_is_one_line(sweep, tmp_path, capsys):
     from analysis import showcase
 

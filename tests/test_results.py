@@ -128,7 +128,7 @@ def test_the_study_robots_replay_as_committed():
     from analysis import showcase
 
     committed = _committed(DOCS / "robots" / "episodes.csv")
-    runs, played = showcase.analysed_runs([RESULTS / "study"], milestone())
+    runs, played = showcase.analysed_runs([RESULTS / "study"], milestone(), analysed_seeds())
     rel = {path: str(Path(path).relative_to(ROOT)) for path in played}
     table = pd.read_csv(DOCS / "robots" / "episodes.csv")
     assert set(table["path"]) == set(rel.values()), "episodes.csv is not of the analysed runs"
