@@ -1,0 +1,5 @@
+- robot=walker
+- condition=fixed
+- seed=19
+- budget=study
+- budget.steps=5000000
