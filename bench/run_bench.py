@@ -4,8 +4,8 @@ A run early in evolution (and all of a reduced-scale study) has episodes of ~20â
 each episode pays once (a fresh world, the ground, the body's MJCF, finding its joints, the joint
 perturbation, the policy's set-up, the messages to and from a worker) weighs as much as the
 physics. Figures (medians over 3 walker and, with ``--long``, 2 chain7 repeats; chain7's
-1000-step episodes make its figures take ~9 minutes, so the day-to-day `make bench` has the
-walker's only):
+1000-step episodes make its figures most of the 18 minutes the full section took, so the
+day-to-day `make bench` has the walker's only):
 
 * ``run_efficiency_<robot>_<condition>``: env steps/s of a real run (`Evolution` writing a run
   directory, 1 worker, seed 0, generations after the first two and before the last, i.e. at a
