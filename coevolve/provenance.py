@@ -14,6 +14,7 @@ import importlib.metadata
 import json
 import os
 import platform
+import re
 import socket
 import subprocess
 import sys
@@ -87,9 +88,15 @@ def machine() -> dict[str, Any]:
             "command": command()}
 
 
+def _path_order(path: Path) -> list[tuple[int, int | str]]:
+    """Numbers in a path compared as numbers, so seed_2 comes before seed_10."""
+    return [(0, int(t)) if t.isdigit() else (1, t) for t in re.split(r"(\d+)", str(path)) if t]
+
+
 def find_runs(paths: rundir.Dirs) -> list[Path]:
-    """Every run directory under `paths` (a directory or several), resolved, sorted."""
-    return sorted({p.resolve() for p in rundir.find_runs(paths)})
+    """Every run directory under `paths` (a directory or several), resolved, in path order
+    with seeds (and any other numbers) in numeric order."""
+    return sorted({p.resolve() for p in rundir.find_runs(paths)}, key=_path_order)
 
 
 def review(paths: rundir.Dirs) -> tuple[list[dict[str, Any]], dict[str, list[Any]], list[str]]:

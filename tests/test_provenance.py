@@ -106,3 +106,13 @@ def test_review_names_failed_runs_and_missing_dirs(runs, tmp_path):
     assert "failed" in proc.stdout and "RuntimeError: NaN in observations" in proc.stdout
     missing = review(tmp_path / "nowhere")
     assert missing.returncode == 2 and "no such directory" in missing.stderr
+
+
+def test_runs_are_listed_in_numeric_seed_order(tmp_path):
+    """seed_10 after seed_9, not after seed_1: the review's table is read down by seed."""
+    for seed in (10, 2, 1, 9):
+        run = tmp_path / "walker" / "fixed" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        (run / "provenance.json").write_text("{}")
+    names = [d.name for d in provenance.find_runs([tmp_path])]
+    assert names == ["seed_1", "seed_2", "seed_9", "seed_10"]

@@ -111,6 +111,12 @@ def test_jobs_not_started_are_pending_and_other_configs_are_marked(tmp_path):
     prov["seed"] = prov["config"]["seed"] = 9
     prov["config"]["es"]["sigma"] = 0.5
     (other / "provenance.json").write_text(json.dumps(prov))
+    older = sweep / "walker" / "fixed" / "seed_7"  # made before a field with a None default
+    shutil.copytree(sweep / "walker" / "fixed" / "seed_1", older)
+    prov = json.loads((older / "provenance.json").read_text())
+    prov["seed"] = prov["config"]["seed"] = 7
+    assert prov["config"]["condition"].pop("source") is None
+    (older / "provenance.json").write_text(json.dumps(prov))
     shown = subprocess.run([sys.executable, "-m", "coevolve.status", str(sweep)], cwd=ROOT,
                            env=cli_env(), capture_output=True, text=True, timeout=120)
     assert shown.returncode == 0, output(shown)[-2000:]
@@ -119,6 +125,7 @@ def test_jobs_not_started_are_pending_and_other_configs_are_marked(tmp_path):
     assert _row(text, 0).split()[3] == _row(text, 1).split()[3] == "finished"
     assert "other config (" in _row(text, 9) and "es.sigma=0.5" in _row(text, 9)
     assert "other config" not in _row(text, 0)
+    assert "other config" not in _row(text, 7)  # a key it lacks reads as None, as it was
     # the sweep's latest command gives a larger budget: its finished runs are still to do
     task = (sweep / "multirun.yaml").read_text()
     assert "budget.steps=300" in task
