@@ -481,12 +481,6 @@ def _sweep_through_requeues(slurm, sweep_dir: Path, env: dict[str, str],
     return proc.returncode, states
 
 
-def _read_requeue_as_failed(output: str) -> bool:
-    """submitit's driver read a job Slurm was requeueing as FAILED (sacct, fed by slurmdbd,
-    can show the ended attempt before the requeue) and gave up on it: docs/slurm.md."""
-    return "DUE TO JOB REQUEUE" in output and "(state: FAILED)" in output
-
-
 @pytest.mark.slurm
 def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_run(
         slurm, tmp_path):
@@ -494,21 +488,17 @@ def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_
     Slurm sends USR2 (signal_delay_s), submitit requeues the job, the run records it requeued
     and stops; the requeued job resumes it from its checkpoint. It ends with the rows of an
     uninterrupted run; coevolve.status shows it requeued, then running, then finished; the
-    summary counts the requeues. Once, when submitit's driver misreads a requeue (a race of
-    its own, docs/slurm.md), the sweep is tried again in a fresh directory."""
+    summary counts the requeues. With several requeues, submitit's own driver would read one
+    of them as FAILED, often, and give up on the job (coevolve/slurm.py): one sweep, no retry."""
     reference = tmp_path / "reference"
     env = {**slurm.env(), "PYTHONPATH": cli_env()["PYTHONPATH"]}
     env.pop("HYDRA_FULL_ERROR", None)
     alone = subprocess.Popen([sys.executable, "-m", "coevolve", *REQUEUED_RUN,
                               f"hydra.run.dir={reference}"], cwd=tmp_path, env=cli_env(),
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    sweep_dir, log = tmp_path / "multirun", tmp_path / "sweep.log"
     try:
-        for attempt in (1, 2):
-            sweep_dir, log = tmp_path / f"multirun{attempt}", tmp_path / f"sweep{attempt}.log"
-            rc, states = _sweep_through_requeues(slurm, sweep_dir, env, log)
-            if rc == 0 or attempt == 2 or not _read_requeue_as_failed(log.read_text()):
-                break
-            slurm.cancel_all()
+        rc, states = _sweep_through_requeues(slurm, sweep_dir, env, log)
     finally:
         alone.wait(timeout=600)
     run = sweep_dir / "walker" / "fixed" / "seed_0"

@@ -7,6 +7,9 @@
 defaults:
   - submitit_slurm
 
+# hydra-submitit-launcher's, with a driver that asks squeue before it believes a requeued job
+# FAILED (coevolve/slurm.py)
+_target_: hydra_plugins.coevolve_slurm.RequeueAwareSlurmLauncher
 name: coevolve
 timeout_min: 60
 cpus_per_task: 4
