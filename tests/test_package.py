@@ -70,6 +70,7 @@ def test_the_wheel_carries_every_config_and_the_command(wheel):
     assert in_tree and in_tree <= shipped
     assert "__init__.py" in shipped  # Hydra reads pkg:// config dirs only from a package
     assert "hydra_plugins/coevolve_conf/__init__.py" in names  # plugins' config groups
+    assert "hydra_plugins/coevolve_slurm/__init__.py" in names  # hydra/launcher=slurm
     assert not [n for n in names if n.startswith(("tests", "results", "examples"))]
     (points,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
     text = zipfile.ZipFile(wheel).read(points).decode()
