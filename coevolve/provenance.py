@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from coevolve import rundir
+from coevolve.config import NON_RESULT_KEYS
 
 PACKAGES = ("numpy", "pybullet", "threadpoolctl", "hydra-core", "omegaconf", "scipy", "pandas",
             "seaborn", "matplotlib", "coevolve")
@@ -143,22 +144,26 @@ def review(paths: rundir.Dirs) -> tuple[list[dict[str, Any]], dict[str, list[Any
 
 
 def split_differing(rows: list[dict[str, Any]], differing: dict[str, list[Any]],
-                    ) -> tuple[dict[str, list[Any]], list[str]]:
-    """(keys that vary among runs of one robot and condition: a real difference of experiment,
-    or of machine for evaluation.workers; the keys that just follow robot, condition, seed)."""
+                    ) -> tuple[dict[str, list[Any]], dict[str, list[Any]], list[str]]:
+    """(keys that vary among runs of one robot and condition: a real difference of experiment;
+    keys that vary so too but cannot change a result, `NON_RESULT_KEYS`: how a run ran, such as
+    evaluation.workers or world.loop, not what it computed; the keys that just follow robot,
+    condition, seed)."""
     groups: dict[tuple[Any, Any], list[int]] = {}
     for i, r in enumerate(rows):
         groups.setdefault((r["robot"], r["condition"]), []).append(i)
-    within, between = {}, []
+    within, harmless, between = {}, {}, []
     for key, values in differing.items():
         varies = key not in ("seed", "condition.source") and any(
             len({json.dumps(values[i], sort_keys=True) for i in idx}) > 1
             for idx in groups.values())
-        if varies:
-            within[key] = values
-        else:
+        if not varies:
             between.append(key)
-    return within, between
+        elif key.startswith(NON_RESULT_KEYS):
+            harmless[key] = values
+        else:
+            within[key] = values
+    return within, harmless, between
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -189,16 +194,19 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         if r["error"]:
             print(f"failed: {r['run']}: {r['error']}")
-    within, between = split_differing(rows, differing)
-    if within:
-        print("\nconfig keys that differ between runs of one robot and condition:")
-        for k, values in within.items():
-            print(f"  {k}: {', '.join(sorted({json.dumps(v) for v in values}))}")
+    within, harmless, between = split_differing(rows, differing)
+    for title, keys in (("config keys that differ between runs of one robot and condition", within),
+                        ("config keys that differ too, but cannot change a result (how a run "
+                         "ran, not what it computed)", harmless)):
+        if keys:
+            print(f"\n{title}:")
+            for k, values in keys.items():
+                print(f"  {k}: {', '.join(sorted({json.dumps(v) for v in values}))}")
     if between:
         print("\nconfig keys that differ with the robot, condition or seed: "
               + ", ".join(between))
     if len(rows) > 1 and not within:
-        print("\nno other config key differs between the runs")
+        print("\nno other config key that can change a result differs between the runs")
     for w in warnings:
         print(f"warning: {w}")
     return 0

@@ -116,3 +116,17 @@ def test_runs_are_listed_in_numeric_seed_order(tmp_path):
         (run / "provenance.json").write_text("{}")
     names = [d.name for d in provenance.find_runs([tmp_path])]
     assert names == ["seed_1", "seed_2", "seed_9", "seed_10"]
+
+
+def test_review_sets_apart_keys_that_cannot_change_a_result(runs, tmp_path):
+    """A run made with the Python loop or another worker count computed the same rows: the
+    review lists such keys apart from the differences of experiment."""
+    sweep = shutil.copytree(runs, tmp_path / "multirun")
+    path = sweep / "walker" / "fixed" / "seed_0" / "sigma_0.05" / "provenance.json"
+    p = json.loads(path.read_text())
+    p["config"]["world"]["loop"] = "python"
+    path.write_text(json.dumps(p))
+    out = review(sweep).stdout
+    experiment, _, harmless = out.partition("but cannot change a result")
+    assert "es.sigma: 0.02, 0.05" in experiment and "world.loop" not in experiment
+    assert 'world.loop: "compiled", "python"' in harmless, out
