@@ -186,7 +186,7 @@ def test_workers_follow_cpus_per_task(monkeypatch):
 @pytest.mark.parametrize("preset,cpus,timeout", [("slurm", 4, 60), ("slurm_paper", 8, 720)])
 def test_slurm_presets(preset, cpus, timeout):
     launcher = composed(f"hydra/launcher={preset}", hydra=True).hydra.launcher
-    assert launcher._target_.endswith("submitit_launcher.SlurmLauncher")
+    assert launcher._target_ == "hydra_plugins.coevolve_slurm.RequeueAwareSlurmLauncher"
     assert (launcher.cpus_per_task, launcher.timeout_min) == (cpus, timeout)
     assert launcher.mem_gb >= 1 and launcher.max_num_timeout >= 1
     assert launcher.additional_parameters.requeue is True

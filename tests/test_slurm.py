@@ -93,13 +93,13 @@ def test_the_watcher_is_the_slurm_jobs_only_while_a_sweep_launches():
     assert SlurmJob.watcher is before
 
 
-@pytest.mark.parametrize("preset", ["slurm", "slurm_paper"])
-def test_the_slurm_presets_launch_through_the_requeue_aware_launcher(preset):
+def test_the_slurm_launcher_is_one_hydra_can_instantiate():
+    """Hydra instantiates only the launchers it discovers in the hydra_plugins namespace (the
+    presets' values: tests/test_config.py)."""
     from hydra.core.plugins import Plugins
     from hydra.plugins.launcher import Launcher
     from test_config import composed
 
-    target = composed(f"hydra/launcher={preset}", hydra=True).hydra.launcher._target_
-    assert target == "hydra_plugins.coevolve_slurm.RequeueAwareSlurmLauncher"
+    target = composed("hydra/launcher=slurm", hydra=True).hydra.launcher._target_
     found = {f"{c.__module__}.{c.__name__}" for c in Plugins.instance().discover(Launcher)}
-    assert target in found  # Hydra instantiates only the launchers it discovered
+    assert target == "hydra_plugins.coevolve_slurm.RequeueAwareSlurmLauncher" and target in found
