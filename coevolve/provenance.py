@@ -32,10 +32,17 @@ def now() -> str:
     return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
 
 
-@functools.cache
-def git_state() -> dict[str, Any]:
-    """The commit and dirty flag of the checkout coevolve is imported from (None outside git)."""
-    root = Path(__file__).resolve().parent.parent
+# what a run computes with, of the checkout coevolve is imported from: a run directory committed
+# beside the code (results/, as this project keeps its study) is data, so its changes while a
+# study runs leave the tree clean; so do docs, tests and the analysis
+CODE_PATHS = ("coevolve", "hydra_plugins", "pyproject.toml", "setup.py")
+
+
+@functools.cache  # asked at every start and resume, and by the tracker: once a process
+def git_state(root: Path | None = None) -> dict[str, Any]:
+    """The commit of the checkout coevolve is imported from (or `root`), and whether its code
+    (`CODE_PATHS`, tracked files) differs from that commit; None outside git."""
+    root = root or Path(__file__).resolve().parent.parent
 
     def git(*args: str) -> str | None:
         try:
@@ -46,7 +53,8 @@ def git_state() -> dict[str, Any]:
         return out.stdout.strip() if out.returncode == 0 else None
 
     commit = git("rev-parse", "HEAD")
-    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    status = (git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS)
+              if commit else None)
     return {"commit": commit, "dirty": None if status is None else bool(status)}
 
 

@@ -130,3 +130,29 @@ def test_review_sets_apart_keys_that_cannot_change_a_result(runs, tmp_path):
     experiment, _, harmless = out.partition("but cannot change a result")
     assert "es.sigma: 0.02, 0.05" in experiment and "world.loop" not in experiment
     assert 'world.loop: "compiled", "python"' in harmless, out
+
+
+def test_a_run_directory_committed_beside_the_code_does_not_make_the_tree_dirty(tmp_path):
+    """A study commits its runs into the repository and keeps running: their files change all
+    the time, and each new run would be flagged as made from a dirty tree. Only the code a run
+    computes with counts."""
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    for name in ("coevolve/engine.py", "results/study/seed_0/generations.csv", "docs/x.md"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text("1\n")
+    git("init", "-q")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    def state() -> dict:
+        provenance.git_state.cache_clear()  # a process asks once; here the tree changes
+        return provenance.git_state(tmp_path)
+
+    assert state()["dirty"] is False
+    (tmp_path / "results/study/seed_0/generations.csv").write_text("1\n2\n")
+    (tmp_path / "docs/x.md").write_text("2\n")
+    assert state()["dirty"] is False
+    (tmp_path / "coevolve/engine.py").write_text("2\n")
+    now = state()
+    assert now["dirty"] is True and len(now["commit"]) == 40
