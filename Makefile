@@ -111,9 +111,12 @@ study-pre-evolved-%:
 # stage 1); RESULT_SEEDS= (every seed) once all 20 of every walker condition have finished
 RESULT_SEEDS ?= 0-9
 MILESTONE ?= $(STUDY_STEPS)
+# beside the analysis of every seed, the first seeds' milestone (n = 10) in docs/results/n10
+FIRST_SEEDS ?= 0-9
 results: ## every figure and table of docs/results.md, from the committed runs under results/
 	$(PY) -m analysis.ablation $(RESULTS)/decay --key es.decay --out docs/results/decay
 	$(PY) -m analysis $(RESULTS)/study --budget $(MILESTONE) $(if $(RESULT_SEEDS),--seeds $(RESULT_SEEDS)) --out docs/results
+	$(if $(RESULT_SEEDS),,$(PY) -m analysis $(RESULTS)/study --budget $(MILESTONE) --seeds $(FIRST_SEEDS) --out docs/results/n10)
 	$(PY) -m analysis.showcase $(RESULTS)/study --budget $(MILESTONE) $(if $(RESULT_SEEDS),--seeds $(RESULT_SEEDS)) --out docs/results/robots
 	$(PY) -m analysis.embed docs/results.md
 

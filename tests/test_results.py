@@ -25,6 +25,8 @@ from coevolve.evolution.es import ESSettings
 from coevolve.records import WALL_CLOCK_COLUMNS
 
 RESULTS, DOCS = ROOT / "results", ROOT / "docs" / "results"
+# the n = 10 milestone beside the n = 20 result, once the statistics take every seed (issue 16)
+FIRST_SEEDS = DOCS / "n10"
 
 
 def _committed(path: Path) -> str:
@@ -33,19 +35,19 @@ def _committed(path: Path) -> str:
     return path.read_text()
 
 
-def milestone() -> float:
+def milestone(docs: Path = DOCS) -> float:
     """The budget docs/results reports (its runs.csv): the study's runs as they stood when they
     finished it, whatever they have done since."""
-    with open(DOCS / "runs.csv", newline="") as f:
+    with open(docs / "runs.csv", newline="") as f:
         budgets = {float(r["budget_steps"]) for r in csv.DictReader(f) if r["budget_steps"]}
     assert len(budgets) == 1, f"docs/results mixes budgets {sorted(budgets)}"
     return budgets.pop()
 
 
-def analysed_seeds() -> tuple[int, ...] | None:
+def analysed_seeds(docs: Path = DOCS) -> tuple[int, ...] | None:
     """The seeds docs/results' statistics take (`--seeds`, as its runs.csv records): None when
     every seed is analysed."""
-    runs = pd.read_csv(DOCS / "runs.csv")
+    runs = pd.read_csv(docs / "runs.csv")
     left_out = runs["reason"].eq(SEED_NOT_CHOSEN)
     return tuple(sorted(runs.loc[runs["included"], "seed"].astype(int).unique())) \
         if left_out.any() else None
@@ -60,12 +62,14 @@ def _as_committed(table: pd.DataFrame, committed: str) -> None:
     assert table[header].to_csv(index=False) == committed
 
 
-def test_the_study_tables_are_what_its_runs_give():
-    """Every robot the study holds (walker, cheetah, chain7, ...): all are in these tables."""
-    committed = {name: _committed(DOCS / name) for name in ("stats.csv", "groups.csv",
+@pytest.mark.parametrize("docs", [DOCS, FIRST_SEEDS], ids=["primary", "first-seeds"])
+def test_the_study_tables_are_what_its_runs_give(docs):
+    """Every robot the study holds (walker, cheetah, chain7, ...): all are in these tables; and
+    so for the first seeds' milestone beside them, when there is one (make results)."""
+    committed = {name: _committed(docs / name) for name in ("stats.csv", "groups.csv",
                                                              "claims.csv")}
-    ctx = compute(load.load([RESULTS / "study"], milestone()),
-                  Options(budget=milestone(), seeds=analysed_seeds()))
+    ctx = compute(load.load([RESULTS / "study"], milestone(docs)),
+                  Options(budget=milestone(docs), seeds=analysed_seeds(docs)))
     _as_committed(stats_table(ctx), committed["stats.csv"])
     _as_committed(ctx.groups, committed["groups.csv"])
     _as_committed(claims_table(ctx), committed["claims.csv"])
