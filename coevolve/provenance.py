@@ -135,9 +135,7 @@ def review(paths: rundir.Dirs) -> tuple[list[dict[str, Any]], dict[str, list[Any
             "error": prov.get("error"), "stopped": run.stopped,
         })
         configs.append(run.flat_config)
-    keys = sorted({k for c in configs for k in c})
-    differing = {k: [c.get(k) for c in configs] for k in keys
-                 if len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1}
+    differing = rundir.differing_keys(configs)
     mixed = rundir.versions_warning(computed_under)
     if mixed:
         warnings.append(mixed)
@@ -163,8 +161,7 @@ def split_differing(rows: list[dict[str, Any]], differing: dict[str, list[Any]],
     within, harmless, between = {}, {}, []
     for key, values in differing.items():
         varies = key not in ("seed", "condition.source") and any(
-            len({json.dumps(values[i], sort_keys=True) for i in idx}) > 1
-            for idx in groups.values())
+            len({rundir.config_value(values[i]) for i in idx}) > 1 for idx in groups.values())
         if not varies:
             between.append(key)
         elif key.startswith(NON_RESULT_KEYS):

@@ -48,15 +48,16 @@ class RequeueAwareWatcher(SlurmInfoWatcher):
         if not super().is_done(job_id, mode=mode):
             self._held.discard(job_id)
             return False
-        if self.get_state(job_id, mode="cache").upper().startswith("COMPLETED"):
+        said = self.get_state(job_id, mode="cache")
+        if said.upper().startswith("COMPLETED"):
             return True
         queued = queued_state(job_id)
         if queued is None or queued in ENDED:
             return True
         if job_id not in self._held:
             self._held.add(job_id)
-            log.info(f"job {job_id}: sacct says {self.get_state(job_id, mode='cache')}, but "
-                     f"Slurm holds it {queued} (requeued): waiting for it")
+            log.info(f"job {job_id}: sacct says {said}, but Slurm holds it {queued} (requeued): "
+                     "waiting for it")
         self._finished.discard(job_id)  # sacct will be asked again, as for any job not done
         return False
 

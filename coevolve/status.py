@@ -135,15 +135,13 @@ def mark_outliers(runs: list[RunStatus]) -> None:
     commits = Counter(r.commit for r in runs)
     usual_commit = commits.most_common(1)[0][0] if commits else None
     for group in _groups(runs).values():
-        # a key one run lacks reads as None: a field added later with a None default (as
-        # robot.options was) is not another experiment; provenance's review reads it the same way
-        names = sorted({k for r in group for k in r.config})
-        keys = Counter(tuple(repr(r.config.get(k)) for k in names) for r in group)
-        usual = dict(zip(names, keys.most_common(1)[0][0], strict=True)) if keys else {}
-        for r in group:
-            mine = {k: repr(r.config.get(k)) for k in names}
-            differs = [k for k in names if mine[k] != usual[k]]
-            if differs and len(keys) > 1:
+        varying = rundir.differing_keys(r.config for r in group)
+        usual = {k: Counter(map(rundir.config_value, values)).most_common(1)[0][0]
+                 for k, values in varying.items()}
+        for i, r in enumerate(group):
+            differs = [k for k, values in varying.items()
+                       if rundir.config_value(values[i]) != usual[k]]
+            if differs:
                 shown = ", ".join(f"{k}={r.config.get(k)}" for k in differs[:3])
                 r.notes.append(f"other config ({shown}{', ...' if len(differs) > 3 else ''})")
     for r in runs:

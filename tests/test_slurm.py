@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import stat
-from pathlib import Path
 
 import pytest
 from submitit.slurm.slurm import SlurmJob
@@ -77,11 +76,11 @@ def test_completed_and_running_jobs_are_read_from_sacct_alone(cluster):
     assert not cluster.calls.exists()  # squeue is asked only about jobs sacct says ended
 
 
-def test_without_an_answer_from_squeue_sacct_is_believed(cluster, monkeypatch):
+def test_without_an_answer_from_squeue_sacct_is_believed(cluster, monkeypatch, tmp_path):
     """A sweep must never wait forever on a job nobody can see."""
     cluster("FAILED", "", squeue_rc=1)
     assert _watcher().is_done("42_0", mode="force")
-    monkeypatch.setenv("PATH", str(Path(os.devnull).parent / "no-such-dir"))  # no squeue
+    monkeypatch.setenv("PATH", str(tmp_path / "no-such-dir"))  # no squeue at all
     assert slurm.queued_state("42_0") is None
 
 

@@ -8,6 +8,7 @@ run's identity, its state, its flat config and its code versions are worked out 
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -147,6 +148,22 @@ class RunSummary:
         return tuple(dict.fromkeys(g.get("commit") for g in self.starts))
 
 
+def config_value(value: Any) -> str:
+    """A flattened config value as runs are compared by it (key order in a mapping, as a
+    YAML or JSON file happened to write it, is no difference)."""
+    return json.dumps(value, sort_keys=True, default=repr)
+
+
+def differing_keys(configs: Iterable[Mapping[str, Any]]) -> dict[str, list[Any]]:
+    """The keys of flattened `configs` whose values are not all one -> every config's value, in
+    order. A key a config lacks reads as None: a field added later with a None default (as
+    robot.options was) is not another experiment."""
+    configs = list(configs)
+    keys = sorted({k for c in configs for k in c})
+    return {k: [c.get(k) for c in configs] for k in keys
+            if len({config_value(c.get(k)) for c in configs}) > 1}
+
+
 def versions_warning(commits: Iterable[str | None]) -> str | None:
     """'runs come from 2 code versions (abc1234567 ×3, def1234567 ×1)', when `commits` (one per
     run, or one per run and commit it computed under) are not all one; None when they are."""
@@ -238,5 +255,6 @@ def run_summary(run_dir: str | Path) -> RunSummary:
         disagreements=tuple(identity_disagreements(path, saved, prov)))
 
 
-__all__ = ["FAILED", "FINISHED", "INTERRUPTED", "UNFINISHED", "RunSummary", "flatten",
-           "identity_disagreements", "is_finished", "reading", "run_summary", "versions_warning"]
+__all__ = ["FAILED", "FINISHED", "INTERRUPTED", "UNFINISHED", "RunSummary", "config_value",
+           "differing_keys", "flatten", "identity_disagreements", "is_finished", "reading",
+           "run_summary", "versions_warning"]
