@@ -139,7 +139,7 @@ def test_a_run_directory_committed_beside_the_code_does_not_make_the_tree_dirty(
     def git(*args: str) -> None:
         subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
 
-    for name in ("coevolve/engine.py", "results/study/seed_0/generations.csv", "docs/x.md"):
+    for name in ("coevolve/engine.py", "results/study/seed_0/generations.csv", "manual/x.md"):
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_text("1\n")
     git("init", "-q")
@@ -151,7 +151,7 @@ def test_a_run_directory_committed_beside_the_code_does_not_make_the_tree_dirty(
 
     assert state()["dirty"] is False
     (tmp_path / "results/study/seed_0/generations.csv").write_text("1\n2\n")
-    (tmp_path / "docs/x.md").write_text("2\n")
+    (tmp_path / "manual/x.md").write_text("2\n")
     assert state()["dirty"] is False
     (tmp_path / "coevolve/engine.py").write_text("2\n")
     now = state()

@@ -439,14 +439,23 @@ REQUEUED_RUN = ("robot=walker", "condition=fixed", "seed=0", "budget.steps=10000
                 "evaluation.workers=1")
 
 
-def _release_requeued(slurm) -> None:
-    """Let a requeued job start again now: Slurm holds a requeued job back for two minutes
+# how long a requeued job stays held before the test lets it start: released at once, Slurm
+# may start it while its last attempt is still being torn down, and kills it ("Killing
+# non-startable batch JobId=...: Job credential revoked"), a real failure no cluster sees
+REQUEUE_HOLD_S = 5.0
+
+
+def _release_requeued(slurm, held_since: dict[str, float]) -> None:
+    """Let a requeued job start again soon: Slurm holds a requeued job back for two minutes
     (its BeginTime), which would only make this test long; the requeue itself is Slurm's and
-    submitit's, as on any cluster."""
+    submitit's, as on any cluster. `held_since`: when each held job was first seen held."""
     out = slurm.run("squeue", "-h", "-o", "%i %T %r", check=False).stdout
     for job_id, state, reason in (line.split(None, 2) for line in out.splitlines() if line):
         if state == "PENDING" and reason.strip() == "BeginTime":
-            slurm.run("scontrol", "update", f"JobId={job_id}", "StartTime=now", check=False)
+            since = held_since.setdefault(job_id, time.monotonic())
+            if time.monotonic() - since >= REQUEUE_HOLD_S:
+                slurm.run("scontrol", "update", f"JobId={job_id}", "StartTime=now", check=False)
+                del held_since[job_id]
 
 
 def _sweep_through_requeues(slurm, sweep_dir: Path, env: dict[str, str],
@@ -464,11 +473,12 @@ def _sweep_through_requeues(slurm, sweep_dir: Path, env: dict[str, str],
                                  *REQUEUED_RUN, f"hydra.sweep.dir={sweep_dir}"],
                                 cwd=sweep_dir.parent, env=env, stdout=out,
                                 stderr=subprocess.STDOUT)
+        held_since: dict[str, float] = {}
         try:
             deadline = time.monotonic() + 900
             while proc.poll() is None:
                 assert time.monotonic() < deadline, log.read_text()[-3000:]
-                _release_requeued(slurm)
+                _release_requeued(slurm, held_since)
                 if run.is_dir():  # what coevolve.status says of the run (its table's row)
                     now = status.read_run(run, lock.held(), 900, time.time()).state
                     if not states or states[-1] != now:
