@@ -5,8 +5,9 @@ robot and condition drawn.
 
 For every finished run it plays the final re-test episodes of the run's best individual again
 (the very episodes `final.json` scored: their returns are checked against it, so a mismatch
-says the code changed) and records how long each lasted, a direct view of the gait (a walker
-that falls ends early; a full episode is 1000 steps). The run whose best individual re-tested
+says the code changed) and records how long each lasted and why it ended, a direct view of the
+gait (a walker that falls ends early, by its task's height, pitch or contact rule; a full
+episode is 1000 steps). The run whose best individual re-tested
 highest, per robot and condition, has its re-test episode of median return drawn as a small GIF
 `<robot>_<condition>.gif`. Writes `episodes.csv`, the GIFs and `showcase.md`.
 """
@@ -16,7 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -26,6 +27,8 @@ from coevolve.evolution.engine import Individual
 from coevolve.evolution.evaluation import Evaluator
 from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.render import RenderError, Run, load_run, render_episode, save_gif
+from coevolve.world.episode import ending
+from coevolve.world.tasks import ENDINGS
 
 from . import load
 from .display import condition_sort_key, label, robot_label, robot_sort_key
@@ -36,7 +39,8 @@ GIF_EVERY = 3  # every 3rd step: 20 frames per second of simulated time, real ti
 
 
 def retest_episodes(run: Run) -> list[dict[str, object]]:
-    """The final re-test episodes of `run`'s best individual, played again: steps and return."""
+    """The final re-test episodes of `run`'s best individual, played again: steps, return and
+    why each ended (the termination rules, and the fall links on the floor)."""
     stream = run.settings.stream
     evaluator = Evaluator(run.spec)
     try:
@@ -44,7 +48,9 @@ def retest_episodes(run: Run) -> list[dict[str, object]]:
         for e in range(run.settings.final_episodes):
             r = render_episode(evaluator, run, seed_for(stream, Purpose.FINAL_TEST, e),
                                seed_for(stream, Purpose.FINAL_TEST, e, 1), every=None)
-            rows.append({"episode": e, "steps": r.steps, "return": r.ret})
+            rows.append({"episode": e, "steps": r.steps, "return": r.ret,
+                         "ended_by": ending(r.ended_by),
+                         "fall_contacts": "+".join(r.fall_contacts)})
     finally:
         evaluator.close()
     return rows
@@ -94,7 +100,8 @@ def episodes_table(runs: pd.DataFrame, played_runs: dict[str, Run]) -> pd.DataFr
             rows.append({"robot": r["robot"], "condition": r["condition"], "seed": r["seed"],
                          "path": r["path"], **p, "matches_final_json": same})
     return pd.DataFrame(rows, columns=["robot", "condition", "seed", "path", "episode", "steps",
-                                       "return", "matches_final_json"])
+                                       "return", "ended_by", "fall_contacts",
+                                       "matches_final_json"])
 
 
 def in_display_order(frame: pd.DataFrame) -> pd.DataFrame:
@@ -133,11 +140,22 @@ def draw_best(episodes: pd.DataFrame, played_runs: dict[str, Run], out: Path) ->
             evaluator.close()
         gifs.append(save_gif(r.frames, out / f"{b['robot']}_{b['condition']}.gif",
                              r.frame_seconds).name)
-        drawn.append(f"episode {e}: {r.steps} steps, return {r.ret:.1f}")
+        drawn.append(f"episode {e}: {r.steps} steps ({ending(r.ended_by)}), "
+                     f"return {r.ret:.1f}")
     return best.assign(gif=gifs, drawn=drawn)
 
 
-def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
+def ended_by_shares(episodes: pd.DataFrame, rules: Collection[str] = ENDINGS) -> str:
+    """'62 / 34 / — %': the share of `episodes` each termination rule of ENDINGS ended, '—'
+    for a rule their tasks lack (`rules`: the walker has no fall links, the chains no rule)."""
+    failed = [set(e.split("+")) for e in episodes["ended_by"]]
+    return " / ".join(f"{100 * sum(rule in f for f in failed) / len(failed):.0f}"
+                      if rule in rules else "—" for rule in ENDINGS) + " %"
+
+
+def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path,
+             endings: Mapping[str, Collection[str]]) -> Path:
+    """showcase.md; `endings` are the termination rules of each run's task, by path."""
     per = (episodes.groupby(["robot", "condition"], as_index=False)
            .agg(runs=("seed", "nunique"), episodes=("steps", "size"),
                 median_steps=("steps", "median"), mean_steps=("steps", "mean"),
@@ -145,14 +163,21 @@ def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path) -> Path:
                 mean_return=("return", "mean")))
     per = in_display_order(per)
     per["full_length"] = [f"{100 * f:.0f} %" for f in per["full_length"]]
+    groups = {key: group for key, group in episodes.groupby(["robot", "condition"])}
+    per["ended_by"] = [
+        ended_by_shares(g, {rule for path in g["path"].unique() for rule in endings[path]})
+        for g in (groups[r["robot"], r["condition"]] for _, r in per.iterrows())]
     per["condition"] = per["condition"].map(label)
     lines = ["# The evolved robots", "",
              "Every finished run's best individual, played again on its 10 final re-test "
              "episodes (`episodes.csv`); an episode lasts at most 1000 steps (16.5 s), less "
-             "when the robot falls (its task's termination rule).", "",
+             "when the robot falls (its task's termination rule). *Ended by* is the share of "
+             "episodes each rule ended (torso too low, pitched too far, a fall link on the "
+             "floor; one episode may fail several at once).", "",
              md_table(per, [("robot", "robot"), ("condition", "condition"), ("runs", "runs"),
                             ("episodes", "episodes"), ("median_steps", "median steps"),
                             ("mean_steps", "mean steps"), ("full_length", "1000 steps"),
+                            ("ended_by", "ended by " + " / ".join(ENDINGS)),
                             ("mean_return", "mean return")]), ""]
     if not episodes["matches_final_json"].all():
         bad = sorted(set(episodes.loc[~episodes["matches_final_json"], "path"]))
@@ -195,7 +220,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     episodes.to_csv(args.out / "episodes.csv", index=False)
     best = draw_best(episodes, played_runs, args.out)
-    path = write_md(episodes, best, args.out)
+    path = write_md(episodes, best, args.out,
+                    {path: run.spec.robot_task.endings for path, run in played_runs.items()})
     print(f"analysis.showcase: {episodes['path'].nunique()} runs; wrote {path}")
     return 0 if episodes["matches_final_json"].all() else 1
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import stat
 from pathlib import Path
@@ -17,12 +18,12 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from coevolve import render
+from coevolve import render, robots
 from coevolve.config import CONFIG_DIR
 from coevolve.evolution.evaluation import Evaluator
 from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.robots import simulator
-from coevolve.world import Simulator
+from coevolve.world import Simulator, episode
 
 RUN = ("robot=walker", "condition=coevolving", "budget.steps=2500", "es.pairs=5",
        "evaluation.workers=1")
@@ -150,6 +151,8 @@ def test_cli_writes_body_png_and_a_real_time_gif(run_dir, tmp_path, capsys):
     assert sum(durations) == pytest.approx(13 * 2 * 16.5, abs=10)  # 13 frames of 33 ms
     text = capsys.readouterr().out
     assert "return" in text and "not comparable" in text  # cut at 24 steps
+    steps, end = re.search(r"over (\d+) steps, ended by ([a-z+ ]+) \(", text).groups()
+    assert (int(steps) == 24) == (end == episode.TIME_LIMIT)  # a fall names its rule
 
 
 def test_default_body_of_the_run_and_of_a_robot(run_dir, tmp_path):
@@ -353,10 +356,15 @@ def test_showcase_replays_every_retest_and_draws_the_best_run(sweep, tmp_path):
         mine = episodes[episodes["seed"] == seed].sort_values("episode")
         assert mine["return"].tolist() == final["returns"]
         assert (mine["steps"] >= 1).all() and (mine["steps"] <= 1000).all()
+    # why each ended: a walker's rules (no fall links), or the clock at its 1000-step cap
+    assert set(episodes["ended_by"]) <= {"height", "pitch", "height+pitch", episode.TIME_LIMIT}
+    assert ((episodes["ended_by"] == episode.TIME_LIMIT) == (episodes["steps"] >= 1000)).all()
+    assert episodes["fall_contacts"].isna().all()
     frames = _frames(out / "walker_coevolving.gif")
     assert frames[0].shape == (showcase.GIF_SIZE[1], showcase.GIF_SIZE[0], 3)
     text = (out / "showcase.md").read_text()
     assert "walker_coevolving.gif" in text
+    assert f"| {showcase.ended_by_shares(episodes, ('height', 'pitch'))} |" in text
     # the drawn episode is the best run's median-return one, and its length is the GIF's
     means = episodes.groupby("seed")["return"].mean()
     best = episodes[episodes["seed"] == means.idxmax()]
@@ -365,6 +373,17 @@ def test_showcase_replays_every_retest_and_draws_the_best_run(sweep, tmp_path):
     assert f"drawn: episode {int(typical['episode'])}: {int(typical['steps'])} steps" in text
     assert len(frames) == -(-int(typical["steps"]) // showcase.GIF_EVERY) or \
         len(frames) == int(typical["steps"]) // showcase.GIF_EVERY + 1
+
+
+def test_showcase_counts_each_rule_an_episode_ended_by():
+    from analysis import showcase
+
+    ends = pd.DataFrame({"ended_by": ["pitch", "height+pitch", episode.TIME_LIMIT, "contact"]})
+    assert showcase.ended_by_shares(ends) == "25 / 50 / 25 %"  # height / pitch / contact
+    walker = robots.robot("walker").task.endings  # no fall links: no contact rule
+    assert showcase.ended_by_shares(ends[:3], walker) == "33 / 67 / — %"
+    assert showcase.ended_by_shares(ends[2:3], robots.robot("chain7").task.endings) == \
+        "— / — / — %"
 
 
 def test_showcase_takes_the_seeds_the_statistics_take(sweep, tmp_path):

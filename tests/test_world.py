@@ -118,7 +118,18 @@ def holding(sim: Simulator, kp: float, kd: float):
     return lambda obs: kp * (target - obs[8:8 + 2 * n:2]) - kd * obs[9:9 + 2 * n:2]
 
 
-def _sequence(sim: Simulator) -> list[tuple[float, int, np.ndarray]]:
+Episode = tuple[float, int, np.ndarray, tuple[tuple[str, ...], tuple[str, ...]]]
+
+
+def _assert_same_episodes(a: list[Episode], b: list[Episode]) -> None:
+    """Return, length, why it ended and every observation, to the last bit."""
+    for k, ((ret, steps, obs, end), (ret2, steps2, obs2, end2)) in enumerate(zip(a, b,
+                                                                                   strict=True)):
+        assert (ret2, steps2, end2) == (ret, steps, end), f"episode {k}"
+        assert obs2.tobytes() == obs.tobytes(), f"episode {k}"
+
+
+def _sequence(sim: Simulator) -> list[Episode]:
     """Episodes whose bodies change, repeat and come back, one of them stopped by an error."""
     rng = np.random.default_rng(4)
     bodies = [sim.body.zeros(), *rng.normal(0, 0.7, (2, sim.body.n_genes))]
@@ -130,7 +141,7 @@ def _sequence(sim: Simulator) -> list[tuple[float, int, np.ndarray]]:
                 sim.episode(bodies[b], lambda _o: np.full(sim.n_actions, np.nan), seed=k)
         controller = random_linear(sim, k, 0.1 * k) if k % 2 else holding(sim, 1 + k, 0.1 * k)
         r = sim.episode(bodies[b], controller, seed=(k, 3), max_steps=limit, record=True)
-        out.append((r.ret, r.steps, np.array(r.trajectory)))
+        out.append((r.ret, r.steps, np.array(r.trajectory), (r.ended_by, r.fall_contacts)))
     return out
 
 
@@ -147,10 +158,7 @@ def test_a_world_emptied_of_its_last_body_is_a_fresh_world_bit_for_bit(robot, re
     monkeypatch.setattr(episode, "WORLD_REUSES", reuses)
     with simulator(robot, camera=False) as sim:
         reused = _sequence(sim)
-    for k, ((ret, steps, obs), (ret2, steps2, obs2)) in enumerate(zip(fresh, reused,
-                                                                        strict=True)):
-        assert (ret2, steps2) == (ret, steps), f"episode {k}"
-        assert obs2.tobytes() == obs.tobytes(), f"episode {k}"
+    _assert_same_episodes(fresh, reused)
 
 
 def _world_state(sim: Simulator, robot) -> tuple:
@@ -259,6 +267,46 @@ def test_a_controller_error_reaches_the_caller_as_it_is(loop):
     assert not isinstance(caught.value, SimulationError)
 
 
+WALKER_TASK = robots.robot("walker").task
+
+
+@pytest.mark.parametrize("loop", compiled.LOOPS)
+@pytest.mark.parametrize(("rules", "steps", "ended_by", "fall_contacts"), [
+    ({"min_height": 10.0}, 1, ("height",), ()),  # the first test: torso below 10 m
+    ({"max_pitch": -1.0}, 1, ("pitch",), ()),  # any pitch exceeds -1
+    ({"min_height": 10.0, "max_pitch": -1.0}, 1, ("height", "pitch"), ()),
+    # the feet as fall links: the walker starts just above the floor, its right foot lands
+    # first, and the test after sees it (the test lags a step)
+    ({"min_height": None, "max_pitch": None, "fall_links": ("foot_left", "foot")}, 5,
+     ("contact",), ("foot",)),
+    ({"min_height": None, "max_pitch": None, "fall_links": ("foot_left",)}, 7,
+     ("contact",), ("foot_left",)),
+    ({"min_height": None, "max_pitch": None}, 40, (), ()),  # no rule: its step cap
+])
+def test_an_episode_says_which_termination_rule_ended_it(rules, steps, ended_by, fall_contacts,
+                                                          loop):
+    task = dataclasses.replace(WALKER_TASK, **rules)
+    with Simulator(make_body("walker"), WorldSettings(loop=loop), task=task) as sim:
+        r = sim.episode(np.zeros(14), zero(6), seed=0, max_steps=40)
+    assert (r.steps, r.ended_by, r.fall_contacts) == (steps, ended_by, fall_contacts)
+
+
+def test_cheetah_falls_end_by_its_fall_links_and_a_standing_walker_by_the_clock(sims):
+    """The paper's rules as the robots meet them: random cheetahs end on a fall link (head and
+    torso included, docs/fidelity.md W13), a walker held upright runs to its step cap."""
+    cheetah = sims["cheetah"]
+    assert cheetah.task.endings == ("height", "pitch", "contact")
+    assert sims["walker"].task.endings == ("height", "pitch") and sims["chain7"].task.endings == ()
+    ends = [cheetah.episode(np.zeros(34), random_linear(cheetah, s, 2.0), seed=s)
+            for s in range(5)]
+    assert all(r.ended_by and r.steps < 1000 for r in ends)
+    assert {link for r in ends for link in r.fall_contacts} <= set(cheetah.task.fall_links)
+    assert all(("contact" in r.ended_by) == bool(r.fall_contacts) for r in ends)
+    walker = sims["walker"]
+    held = walker.episode(np.zeros(14), holding(walker, 5.0, 0.5), seed=0, max_steps=50)
+    assert (held.steps, held.ended_by) == (50, ())
+
+
 def test_bad_settings_are_named():
     with pytest.raises(ValueError, match="world.energy_from is 'joules'; allowed: torque, output"):
         WorldSettings(energy_from="joules")
@@ -296,10 +344,7 @@ def test_the_compiled_loop_computes_the_python_loops_episodes_bit_for_bit(robot)
     finally:
         for sim in sims.values():
             sim.close()
-    for k, ((ret, steps, obs), (ret2, steps2, obs2)) in enumerate(zip(python, fast,
-                                                                        strict=True)):
-        assert (ret2, steps2) == (ret, steps), f"episode {k}"
-        assert obs2.tobytes() == obs.tobytes(), f"episode {k}"
+    _assert_same_episodes(python, fast)
 
 
 @needs_compiled

@@ -40,6 +40,8 @@ class EpisodeOutcome:
     obs_sumsq: np.ndarray
     obs_count: float
     seconds: float  # wall time of the episode in its worker (for the overhead benchmark)
+    ended_by: tuple[str, ...] = ()  # the termination rules that ended it (EpisodeResult's)
+    fall_contacts: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,12 @@ class EvaluatorSpec:
     body_options: tuple[tuple[str, float], ...] = ()  # e.g. (("change_rate", 0.2),)
     camera: bool = True  # False: evolution's workers, which never take a picture (faster loads)
 
+    @property
+    def robot_task(self) -> Task:
+        """The task its episodes run: its own, else the robot's default (found by name, so a
+        spawned worker finds a plugin's robot in its own registry)."""
+        return self.task or robots.robot(self.robot).task
+
 
 class Evaluator:
     """Runs episode tasks in this process."""
@@ -62,9 +70,8 @@ class Evaluator:
     def __init__(self, spec: EvaluatorSpec) -> None:
         self.spec = spec
         # by name: a spawned worker finds the robot in its own registry (entry points)
-        robot = robots.robot(spec.robot)
-        body = robot.make_body(spec.squash, **dict(spec.body_options))
-        self.sim = Simulator(body, spec.world, task=spec.task or robot.task, camera=spec.camera)
+        body = robots.robot(spec.robot).make_body(spec.squash, **dict(spec.body_options))
+        self.sim = Simulator(body, spec.world, task=spec.robot_task, camera=spec.camera)
         self.network = Network(self.sim.n_obs, self.sim.n_actions, spec.hidden)
 
     def __call__(self, task: EpisodeTask) -> EpisodeOutcome:
@@ -75,7 +82,7 @@ class Evaluator:
         result = self.sim.episode(task.body, policy, task.episode_seed)
         obs_sum, obs_sumsq, count = policy.collected
         return EpisodeOutcome(result.ret, result.steps, obs_sum, obs_sumsq, count,
-                              time.perf_counter() - t0)
+                              time.perf_counter() - t0, result.ended_by, result.fall_contacts)
 
     def close(self) -> None:
         self.sim.close()

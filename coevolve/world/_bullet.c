@@ -234,6 +234,7 @@ typedef struct {
     double z0, potential, total;
     double flags[MAX_LINKS];     /* the previous step's contacts: the observation lags */
     char touching[MAX_LINKS];    /* links touching the plane at the previous step */
+    char tested[MAX_LINKS];      /* `touching` as the last fall test saw it (why it ended) */
     double position[MAX_LINKS];  /* the clipped normalised joint positions last observed */
     double effort[MAX_LINKS];    /* |torque| (or |output|·scale) of the last action */
     /* the last observation's parts the reward and the fall test read */
@@ -335,6 +336,7 @@ static int Episode_init(Episode *e, PyObject *args, PyObject *kw) {
     e->total = e->z0 = e->potential = 0.0;
     memset(e->flags, 0, sizeof e->flags);
     memset(e->touching, 0, sizeof e->touching);
+    memset(e->tested, 0, sizeof e->tested);
     memset(e->effort, 0, sizeof e->effort);
     return 0;
 }
@@ -530,6 +532,7 @@ static PyObject *Episode_step(Episode *e, PyObject *const *args, Py_ssize_t narg
     for (int i = 0; i < e->n_fall; i++)
         if (e->fall[i] >= 0 && e->fall[i] < MAX_LINKS && e->touching[e->fall[i]]) touched = 1;
     alive = !(e->z < e->min_height || fabs(e->pitch) > e->max_pitch || touched);
+    if (!alive) memcpy(e->tested, e->touching, sizeof e->tested);
     cmd = b3.contacts(c);
     if (e->body >= 0) b3.contacts_of_a(cmd, e->body); /* as pybullet.c filters */
     if (e->plane >= 0) b3.contacts_of_b(cmd, e->plane);
@@ -568,16 +571,35 @@ static PyObject *Episode_step(Episode *e, PyObject *const *args, Py_ssize_t narg
     return PyLong_FromLong(!alive || e->steps >= e->steps_cap ? ENDED : GO_ON);
 }
 
+/* fall_contacts() -> the fall links that touched the plane at the fall test that ended the
+   episode (none when it ran to its step cap): with `z` and `pitch`, why it ended */
+static PyObject *Episode_fall_contacts(Episode *e, PyObject *unused) {
+    PyObject *out = PyList_New(0);
+    for (int i = 0; out && i < e->n_fall; i++) {
+        int link = e->fall[i];
+        if (link >= 0 && link < MAX_LINKS && e->tested[link]) {
+            PyObject *item = PyLong_FromLong(link);
+            if (!item || PyList_Append(out, item) < 0) Py_CLEAR(out);
+            Py_XDECREF(item);
+        }
+    }
+    return out;
+}
+
 static PyMethodDef Episode_methods[] = {
     {"start", (PyCFunction)Episode_start, METH_O, "start(obs): the first observation"},
     {"step", (PyCFunction)(void (*)(void))Episode_step, METH_FASTCALL,
      "step(action, obs) -> code: act, step, observe, test the fall, add the reward"},
+    {"fall_contacts", (PyCFunction)Episode_fall_contacts, METH_NOARGS,
+     "the fall links touching the plane at the test that ended the episode"},
     {NULL},
 };
 
 static PyMemberDef Episode_members[] = {
     {"total", T_DOUBLE, offsetof(Episode, total), READONLY, "the return so far"},
     {"steps", T_INT, offsetof(Episode, steps), READONLY, "stepSimulation calls so far"},
+    {"z", T_DOUBLE, offsetof(Episode, z), READONLY, "the torso's height, last observed"},
+    {"pitch", T_DOUBLE, offsetof(Episode, pitch), READONLY, "the torso's pitch, last observed"},
     {NULL},
 };
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,7 +33,7 @@ from coevolve.world import compiled
 from coevolve.world.physics import pb
 from coevolve.world.scratch import BodyFile
 from coevolve.world.settings import WorldSettings
-from coevolve.world.tasks import Task
+from coevolve.world.tasks import ENDINGS, Task
 
 Controller = Callable[[np.ndarray], np.ndarray]
 Seed = int | Sequence[int] | np.random.SeedSequence
@@ -53,6 +53,18 @@ class EpisodeResult:
     ret: float
     steps: int
     trajectory: list[np.ndarray] = field(default_factory=list)  # observations, when recorded
+    # why it ended: the termination rules its last fall test failed, of ENDINGS (none: it ran
+    # to its step cap), and the fall links on the floor when "contact" is one of them
+    ended_by: tuple[str, ...] = ()
+    fall_contacts: tuple[str, ...] = ()
+
+
+TIME_LIMIT = "time limit"  # the end of an episode no rule ended: it reached its step cap
+
+
+def ending(ended_by: Sequence[str]) -> str:
+    """'height+pitch', or TIME_LIMIT: how tables and logs name why an episode ended."""
+    return "+".join(ended_by) or TIME_LIMIT
 
 
 @dataclass
@@ -65,7 +77,7 @@ class _Robot:
     links: list[int]
     torso: int  # position of the torso link within `links`
     contact: list[int]  # link index per observed contact flag (the chains' elements)
-    fall: frozenset[int]
+    fall: dict[int, str]  # link index -> name of each link whose contact ends the episode
     mid: np.ndarray
     inv_half_range: np.ndarray  # 0 where the range has zero width (locked joint)
     locked: np.ndarray
@@ -83,7 +95,7 @@ class _Layout:
     links: list[int]
     torso: int
     contact: list[int]
-    fall: frozenset[int]
+    fall: dict[int, str]
     moving: list[int]
     lift: int  # the root's vertical slide
 
@@ -322,7 +334,7 @@ class Simulator:
         return _Layout(
             n=n, active=active, links=list(range(n)), torso=link_of["torso"],
             contact=[link_of[name] for name in self.task.contact_links],
-            fall=frozenset(link_of[name] for name in self.task.fall_links),
+            fall=dict(sorted((link_of[name], name) for name in self.task.fall_links)),
             moving=[j for j, info in enumerate(infos) if info[2] != pb.JOINT_FIXED],
             lift=joints.index(LIFT_JOINT))
 
@@ -371,6 +383,17 @@ class Simulator:
             elements=r.contact if task.body_speed_penalty else [],
             steps_cap=s.max_steps if max_steps is None else min(max_steps, s.max_steps),
             energy_from_output=s.energy_from == "output")
+
+    @staticmethod
+    def _ended(total: float, steps: int, trajectory: list[np.ndarray], rules: _Rules, r: _Robot,
+               z: float, pitch: float, touched: Iterable[int]) -> EpisodeResult:
+        """The result, with why the episode ended: which termination rules its last fall test
+        (torso height `z` and `pitch`, the fall links `touched` at the previous step) failed."""
+        fall_contacts = tuple(r.fall[li] for li in sorted(set(touched)) if li in r.fall)
+        failed = (z < rules.min_height, abs(pitch) > rules.max_pitch, bool(fall_contacts))
+        return EpisodeResult(total, steps, trajectory,
+                             tuple(e for e, hit in zip(ENDINGS, failed, strict=True) if hit),
+                             fall_contacts)
 
     def _bad_action(self, action: object, steps: int) -> SimulationError:
         return SimulationError(
@@ -428,7 +451,8 @@ class Simulator:
             raise SimulationError(f"{self.body.robot}: the episode return is {total}")
         if record:
             trajectory.append(obs.copy())
-        return EpisodeResult(total, episode.steps, trajectory)
+        return self._ended(total, episode.steps, trajectory, rules, r, episode.z, episode.pitch,
+                           episode.fall_contacts())
 
     def _run_python(self, r: _Robot, rules: _Rules, controller: Controller, record: bool,
                     on_step: Callable[[int], None] | None) -> EpisodeResult:
@@ -442,7 +466,7 @@ class Simulator:
         speed_limit, speed_coef = s.joint_speed_limit, s.speed_penalty
         body_limit = s.body_speed_limit
         contact_links = r.contact
-        fall = r.fall
+        fall = r.fall.keys()
         elements = rules.elements
         limit_penalty, floor_penalty, energy_coef = (
             task.limit_penalty, task.floor_penalty, task.energy_coef)
@@ -460,6 +484,7 @@ class Simulator:
 
         flags = [0.0] * len(contact_links)  # previous step's contacts: the observation lags
         touching: set[int] = set()
+        tested: set[int] = set()  # `touching` as the fall test that ended the episode saw it
         z0 = potential = 0.0
         joint_pos = [0.0] * n_act
         total = 0.0
@@ -512,6 +537,8 @@ class Simulator:
                 # the fall test sees the previous step's contacts, as in the reference
                 alive = not (z < min_height or abs(pitch) > max_pitch
                              or (fall and not fall.isdisjoint(touching)))
+                if not alive:
+                    tested = touching
                 touching = {cp[3] for cp in contacts(uid, r.plane, physicsClientId=c)}
                 flags = [1.0 if li in touching else 0.0 for li in contact_links]
                 new_potential = -hypot(target - mx, my) / dt
@@ -555,4 +582,4 @@ class Simulator:
             raise SimulationError(f"{self.body.robot}: the episode return is {total}")
         if record:
             trajectory.append(obs.copy())
-        return EpisodeResult(total, steps, trajectory)
+        return self._ended(total, steps, trajectory, rules, r, z, pitch, tested)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+ENDINGS = ("height", "pitch", "contact")  # the termination rules a task may have, by name
+
 
 @dataclass(frozen=True)
 class Task:
@@ -21,6 +23,13 @@ class Task:
     floor_penalty: float = 0.0  # per element touching the floor, per step
     energy_coef: float = 0.0  # per N·m of summed absolute torque, per step
     body_speed_penalty: bool = False  # penalise element speeds above the limit (chains)
+
+    @property
+    def endings(self) -> tuple[str, ...]:
+        """The termination rules this task has, of ENDINGS (none: every episode runs to its
+        step cap, as the chains' do)."""
+        has = (self.min_height is not None, self.max_pitch is not None, bool(self.fall_links))
+        return tuple(e for e, present in zip(ENDINGS, has, strict=True) if present)
 
     @property
     def n_actions(self) -> int:
