@@ -87,6 +87,15 @@ study: ## study step 2: walker fixed/co-evolving/pre-evolved, seeds STUDY_SEEDS 
 		budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER); fi
 	$(MAKE) results
 
+# before a stage, how its robot's episodes end (issue 16): fixed and co-evolving seed 0 at the
+# study's settings for ~300 generations, their best individuals' re-test episodes and the rules
+# that ended them. A robot that never falls, or falls at once, is a bug to find first.
+CHECK_STEPS ?= 600000
+study-check-%: ## before study stage 2 or 3: robot %, fixed and co-evolving seed 0 to CHECK_STEPS, and how their episodes end
+	$(PY) -m coevolve -m robot=$* condition=fixed,coevolving seed=0 budget=study \
+		budget.steps=$(CHECK_STEPS) hydra.sweep.dir=$(RESULTS)/checks $(LAUNCHER)
+	$(PY) -m analysis.showcase $(RESULTS)/checks/$* --out docs/results/checks/$*
+
 # stages 2 and 3 of the study (issue 16): HalfCheetah (fixed, co-evolving, then pre-evolved) and
 # the 7-element chain (co-evolving, then pre-evolved: the paper runs no fixed chains), seeds 0-9
 ROBOT_SEEDS ?= range(10)
