@@ -149,3 +149,20 @@ def test_the_study_robots_replay_as_committed():
     replayed = episodes.assign(path=[rel[p] for p in episodes["path"]]).to_csv(index=False)
     assert replayed.splitlines() == expected
     assert episodes["matches_final_json"].all()
+
+
+CHECKS = sorted(p for p in (DOCS / "checks").glob("*") if p.is_dir())
+
+
+@pytest.mark.parametrize("check", CHECKS, ids=[p.name for p in CHECKS])
+def test_a_stage_check_replays_as_committed(check):
+    """What docs/results.md says of a robot's episodes before its stage (make study-check-<robot>)
+    is what its runs give: every re-test episode's length, return and end, replayed."""
+    from analysis import showcase
+
+    runs, played = showcase.analysed_runs([RESULTS / "checks" / check.name])
+    episodes = showcase.episodes_table(runs, played)
+    replayed = episodes.assign(path=[str(Path(p).relative_to(ROOT)) for p in episodes["path"]])
+    assert replayed.to_csv(index=False) == (check / "episodes.csv").read_text()
+    assert episodes["matches_final_json"].all()
+
