@@ -27,7 +27,6 @@ from coevolve.evolution.engine import Individual
 from coevolve.evolution.evaluation import Evaluator
 from coevolve.evolution.seeds import Purpose, seed_for
 from coevolve.render import RenderError, Run, load_run, render_episode, save_gif
-from coevolve.world.episode import ending
 from coevolve.world.tasks import ENDINGS
 
 from . import load
@@ -49,8 +48,7 @@ def retest_episodes(run: Run) -> list[dict[str, object]]:
             r = render_episode(evaluator, run, seed_for(stream, Purpose.FINAL_TEST, e),
                                seed_for(stream, Purpose.FINAL_TEST, e, 1), every=None)
             rows.append({"episode": e, "steps": r.steps, "return": r.ret,
-                         "ended_by": ending(r.ended_by),
-                         "fall_contacts": "+".join(r.fall_contacts)})
+                         "ended_by": r.end.label, "fall_contacts": "+".join(r.end.fall_contacts)})
     finally:
         evaluator.close()
     return rows
@@ -140,7 +138,7 @@ def draw_best(episodes: pd.DataFrame, played_runs: dict[str, Run], out: Path) ->
             evaluator.close()
         gifs.append(save_gif(r.frames, out / f"{b['robot']}_{b['condition']}.gif",
                              r.frame_seconds).name)
-        drawn.append(f"episode {e}: {r.steps} steps ({ending(r.ended_by)}), "
+        drawn.append(f"episode {e}: {r.steps} steps ({r.end.label}), "
                      f"return {r.ret:.1f}")
     return best.assign(gif=gifs, drawn=drawn)
 

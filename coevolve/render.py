@@ -42,8 +42,7 @@ from coevolve.body import Body
 from coevolve.evolution.engine import EvolutionSettings, Individual, evaluator_spec
 from coevolve.evolution.evaluation import EpisodeTask, Evaluator, EvaluatorSpec
 from coevolve.evolution.seeds import Purpose, seed_for
-from coevolve.world import Simulator
-from coevolve.world.episode import ending
+from coevolve.world import Ending, Simulator
 from coevolve.world.physics import pb
 
 DEFAULT_SIZE = (480, 320)
@@ -342,8 +341,7 @@ class Rendered:
     frames: list[np.ndarray]
     frame_seconds: float  # simulated time between frames
     masks: list[np.ndarray] | None = None  # robot pixels per frame, when asked for
-    ended_by: tuple[str, ...] = ()  # why the episode ended (the world's EpisodeResult)
-    fall_contacts: tuple[str, ...] = ()
+    end: Ending = Ending()  # why the episode ended
 
 
 @contextlib.contextmanager
@@ -401,7 +399,7 @@ def render_episode(evaluator: Evaluator, run: Run, episode_seed: np.random.SeedS
     with _watching(sim, None if every is None else on_start, max_steps):
         outcome = evaluator(task)
     return Rendered(outcome.ret, outcome.steps, frames, (every or 1) * sim.settings.timestep,
-                    robot_masks if masks else None, outcome.ended_by, outcome.fall_contacts)
+                    robot_masks if masks else None, outcome.end)
 
 
 # ---------------------------------------------------------------------------------- writing
@@ -586,9 +584,8 @@ def _render(args: argparse.Namespace) -> int:
             every = None if args.no_video else args.every
             r = render_episode(evaluator, run, world, noise, args.size, every, args.steps)
             returns.append(r.ret)
-            on = f" ({', '.join(r.fall_contacts)} on the floor)" if r.fall_contacts else ""
             line = (f"render: episode {e} ({what}): return {r.ret!r} over {r.steps} steps, "
-                    f"ended by {ending(r.ended_by)}{on} "
+                    f"ended by {r.end} "
                     f"({time.perf_counter() - t0:.1f} s, {len(r.frames)} frames")
             if not args.no_video:
                 name = "episode" if e == 0 else f"episode_{e}"

@@ -13,7 +13,15 @@ import pytest
 
 from coevolve import robots
 from coevolve.robots import make_body, simulator
-from coevolve.world import SimulationError, Simulator, Task, WorldSettings, compiled, episode
+from coevolve.world import (
+    Ending,
+    SimulationError,
+    Simulator,
+    Task,
+    WorldSettings,
+    compiled,
+    episode,
+)
 from coevolve.world.episode import motor_torques
 
 ROBOTS = ("walker", "cheetah", "chain7", "chain13")  # the paper's robots
@@ -118,7 +126,7 @@ def holding(sim: Simulator, kp: float, kd: float):
     return lambda obs: kp * (target - obs[8:8 + 2 * n:2]) - kd * obs[9:9 + 2 * n:2]
 
 
-Episode = tuple[float, int, np.ndarray, tuple[tuple[str, ...], tuple[str, ...]]]
+Episode = tuple[float, int, np.ndarray, Ending]
 
 
 def _assert_same_episodes(a: list[Episode], b: list[Episode]) -> None:
@@ -141,7 +149,7 @@ def _sequence(sim: Simulator) -> list[Episode]:
                 sim.episode(bodies[b], lambda _o: np.full(sim.n_actions, np.nan), seed=k)
         controller = random_linear(sim, k, 0.1 * k) if k % 2 else holding(sim, 1 + k, 0.1 * k)
         r = sim.episode(bodies[b], controller, seed=(k, 3), max_steps=limit, record=True)
-        out.append((r.ret, r.steps, np.array(r.trajectory), (r.ended_by, r.fall_contacts)))
+        out.append((r.ret, r.steps, np.array(r.trajectory), r.end))
     return out
 
 
@@ -288,7 +296,13 @@ def test_an_episode_says_which_termination_rule_ended_it(rules, steps, ended_by,
     task = dataclasses.replace(WALKER_TASK, **rules)
     with Simulator(make_body("walker"), WorldSettings(loop=loop), task=task) as sim:
         r = sim.episode(np.zeros(14), zero(6), seed=0, max_steps=40)
-    assert (r.steps, r.ended_by, r.fall_contacts) == (steps, ended_by, fall_contacts)
+    assert (r.steps, r.end) == (steps, Ending(ended_by, fall_contacts))
+
+
+def test_an_ending_reads_as_its_rules_and_the_links_on_the_floor():
+    assert str(Ending(("height", "contact"), ("bthigh", "bshin"))) == \
+        "height+contact (bthigh, bshin on the floor)"
+    assert (str(Ending(("pitch",))), str(Ending())) == ("pitch", "time limit")
 
 
 def test_cheetah_falls_end_by_its_fall_links_and_a_standing_walker_by_the_clock(sims):
@@ -299,12 +313,12 @@ def test_cheetah_falls_end_by_its_fall_links_and_a_standing_walker_by_the_clock(
     assert sims["walker"].task.endings == ("height", "pitch") and sims["chain7"].task.endings == ()
     ends = [cheetah.episode(np.zeros(34), random_linear(cheetah, s, 2.0), seed=s)
             for s in range(5)]
-    assert all(r.ended_by and r.steps < 1000 for r in ends)
-    assert {link for r in ends for link in r.fall_contacts} <= set(cheetah.task.fall_links)
-    assert all(("contact" in r.ended_by) == bool(r.fall_contacts) for r in ends)
+    assert all(r.end.rules and r.steps < 1000 for r in ends)
+    assert {link for r in ends for link in r.end.fall_contacts} <= set(cheetah.task.fall_links)
+    assert all(("contact" in r.end.rules) == bool(r.end.fall_contacts) for r in ends)
     walker = sims["walker"]
     held = walker.episode(np.zeros(14), holding(walker, 5.0, 0.5), seed=0, max_steps=50)
-    assert (held.steps, held.ended_by) == (50, ())
+    assert (held.steps, held.end, held.end.label) == (50, Ending(), "time limit")
 
 
 def test_bad_settings_are_named():

@@ -18,7 +18,7 @@ import numpy as np
 
 from coevolve import robots
 from coevolve.brain import Network, Policy
-from coevolve.world import Simulator, Task, WorldSettings
+from coevolve.world import Ending, Simulator, Task, WorldSettings
 
 
 @dataclass(frozen=True)
@@ -40,8 +40,7 @@ class EpisodeOutcome:
     obs_sumsq: np.ndarray
     obs_count: float
     seconds: float  # wall time of the episode in its worker (for the overhead benchmark)
-    ended_by: tuple[str, ...] = ()  # the termination rules that ended it (EpisodeResult's)
-    fall_contacts: tuple[str, ...] = ()
+    end: Ending = Ending()  # why it ended
 
 
 @dataclass(frozen=True)
@@ -82,7 +81,7 @@ class Evaluator:
         result = self.sim.episode(task.body, policy, task.episode_seed)
         obs_sum, obs_sumsq, count = policy.collected
         return EpisodeOutcome(result.ret, result.steps, obs_sum, obs_sumsq, count,
-                              time.perf_counter() - t0, result.ended_by, result.fall_contacts)
+                              time.perf_counter() - t0, result.end)
 
     def close(self) -> None:
         self.sim.close()

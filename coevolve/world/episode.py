@@ -48,23 +48,35 @@ class SimulationError(RuntimeError):
     """An episode that cannot give a trustworthy return (bad action, NaN state, unloadable body)."""
 
 
+TIME_LIMIT = "time limit"  # the end of an episode no rule ended: it reached its step cap
+
+
+@dataclass(frozen=True)
+class Ending:
+    """Why an episode ended: the termination rules of its task (of ENDINGS) that its last fall
+    test failed, none when it ran to its step cap, and the fall links that were on the floor
+    when "contact" is one of them."""
+
+    rules: tuple[str, ...] = ()
+    fall_contacts: tuple[str, ...] = ()
+
+    @property
+    def label(self) -> str:
+        """'height+pitch', or TIME_LIMIT: how tables name it."""
+        return "+".join(self.rules) or TIME_LIMIT
+
+    def __str__(self) -> str:
+        """'contact (fshin on the floor)': how logs say it."""
+        on = f" ({', '.join(self.fall_contacts)} on the floor)" if self.fall_contacts else ""
+        return self.label + on
+
+
 @dataclass
 class EpisodeResult:
     ret: float
     steps: int
     trajectory: list[np.ndarray] = field(default_factory=list)  # observations, when recorded
-    # why it ended: the termination rules its last fall test failed, of ENDINGS (none: it ran
-    # to its step cap), and the fall links on the floor when "contact" is one of them
-    ended_by: tuple[str, ...] = ()
-    fall_contacts: tuple[str, ...] = ()
-
-
-TIME_LIMIT = "time limit"  # the end of an episode no rule ended: it reached its step cap
-
-
-def ending(ended_by: Sequence[str]) -> str:
-    """'height+pitch', or TIME_LIMIT: how tables and logs name why an episode ended."""
-    return "+".join(ended_by) or TIME_LIMIT
+    end: Ending = Ending()
 
 
 @dataclass
@@ -391,9 +403,8 @@ class Simulator:
         (torso height `z` and `pitch`, the fall links `touched` at the previous step) failed."""
         fall_contacts = tuple(r.fall[li] for li in sorted(set(touched)) if li in r.fall)
         failed = (z < rules.min_height, abs(pitch) > rules.max_pitch, bool(fall_contacts))
-        return EpisodeResult(total, steps, trajectory,
-                             tuple(e for e, hit in zip(ENDINGS, failed, strict=True) if hit),
-                             fall_contacts)
+        return EpisodeResult(total, steps, trajectory, Ending(
+            tuple(e for e, hit in zip(ENDINGS, failed, strict=True) if hit), fall_contacts))
 
     def _bad_action(self, action: object, steps: int) -> SimulationError:
         return SimulationError(
