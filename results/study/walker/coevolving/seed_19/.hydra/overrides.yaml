@@ -1,0 +1,5 @@
+- robot=walker
+- condition=coevolving
+- seed=19
+- budget=study
+- budget.steps=5000000
