@@ -161,10 +161,9 @@ def write_md(episodes: pd.DataFrame, best: pd.DataFrame, out: Path,
                 mean_return=("return", "mean")))
     per = in_display_order(per)
     per["full_length"] = [f"{100 * f:.0f} %" for f in per["full_length"]]
-    groups = {key: group for key, group in episodes.groupby(["robot", "condition"])}
-    per["ended_by"] = [
-        ended_by_shares(g, {rule for path in g["path"].unique() for rule in endings[path]})
-        for g in (groups[r["robot"], r["condition"]] for _, r in per.iterrows())]
+    shares = {key: ended_by_shares(g, {rule for path in g["path"] for rule in endings[path]})
+              for key, g in episodes.groupby(["robot", "condition"])}
+    per["ended_by"] = [shares[key] for key in zip(per["robot"], per["condition"], strict=True)]
     per["condition"] = per["condition"].map(label)
     lines = ["# The evolved robots", "",
              "Every finished run's best individual, played again on its 10 final re-test "

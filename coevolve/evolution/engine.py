@@ -155,7 +155,7 @@ class Evolution:
         self.recorder = recorder
         robot = robots.robot(settings.robot)
         body = robot.make_body(settings.squash, **dict(settings.body_options))
-        task = settings.task or robot.task
+        task = evaluator_spec(settings).robot_task
         self.network = Network(task.n_obs, task.n_actions, settings.hidden)
         source = None if settings.source_body is None else np.array(settings.source_body)
         self.genome = Genome.make(settings.condition_rules, self.network.n_params, body.n_genes,
