@@ -138,14 +138,15 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - robot=walker
-    - condition=fixed,coevolving
+    - condition=pre_evolved
+    - condition.source_sweep=/work/main/results/study
     - seed=range(20)
     - budget=study
     - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=5000000,budget=study,condition=fixed,coevolving,robot=walker,seed=range(20)
+    override_dirname: budget.steps=5000000,budget=study,condition.source_sweep=/work/main/results/study,condition=pre_evolved,robot=walker,seed=range(20)
     id: ???
     num: ???
     config_name: config
@@ -174,7 +175,7 @@ hydra:
     choices:
       logger: none
       budget: study
-      condition: fixed
+      condition: pre_evolved
       robot: walker
       hydra/env: default
       hydra/callbacks: null
@@ -208,9 +209,9 @@ robot:
   energy_coef: 0.0
   options: null
 condition:
-  name: fixed
+  name: pre_evolved
   source: null
-  source_sweep: null
+  source_sweep: /work/main/results/study
   options: null
 budget:
   name: study
