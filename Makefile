@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 PYTHON ?= python3.11
 SWEEPS ?=
 
-.PHONY: install test lint bench demo paper plan figures study-decay study study-cheetah study-chain7 results slurm-install slurm-up slurm-down clean
+.PHONY: install test lint bench demo paper plan figures study-decay study study-cheetah study-chain7 study-all results slurm-install slurm-up slurm-down clean
 
 install: ## create .venv and install coevolve with its dev extra
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make install PYTHON=...)"; exit 1; }
@@ -108,6 +108,14 @@ study-chain7: ## study stage 3: chain7 co-evolving then pre-evolved, seeds 0-9, 
 	$(PY) -m coevolve -m robot=chain7 condition=coevolving seed='$(ROBOT_SEEDS)' \
 		budget=study budget.steps=$(STUDY_STEPS) hydra.sweep.dir=$(RESULTS)/study $(LAUNCHER)
 	$(MAKE) study-pre-evolved-chain7
+
+# the whole study in its order, from wherever it stands: finished runs are kept, interrupted
+# ones resume, and each stage's analysis is regenerated as it ends
+study-all: ## the whole study in order (decay ablation, walker 20 seeds, cheetah, chain7), continued from wherever it stands
+	$(MAKE) study-decay
+	$(MAKE) study
+	$(MAKE) study-cheetah
+	$(MAKE) study-chain7
 
 study-pre-evolved-%:
 	$(PY) -m coevolve -m robot=$* condition=pre_evolved condition.source_sweep=$(RESULTS)/study \
