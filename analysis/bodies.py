@@ -29,6 +29,8 @@ from .figures import DPI, NO_CHAINS, NO_HAND_DESIGNED, figure_robots, register_f
 CONDITION = "coevolving"
 WIDTH = 1300  # pixels (6.5 in at the figures' 200 dpi): pictures are tiled in rows this wide
 TITLE_POINTS, LABEL_POINTS = 8, 5.5
+CHANGE_COLUMNS = ["robot", "seed", "post_eval", "gene", "unit", "default", "value", "change",
+                  "reach"]
 
 
 def _body_options(row: pd.Series) -> dict[str, float]:
@@ -95,10 +97,9 @@ def _entries(ctx: Context, robot: str, notes: list[str]) -> list[dict[str, Any]]
     return out
 
 
-def _pictures(robot: str, entries: list[dict[str, Any]],
-              notes: list[str]) -> list[tuple[str, np.ndarray]]:
-    """(label, image) of the hand-designed body and of each entry, at one scale."""
-    from coevolve.render import render_bodies
+def _checked(robot: str, entries: list[dict[str, Any]], notes: list[str]) -> tuple[Any, list]:
+    """The hand-designed body, and (entry, body, genes) of each entry whose genes fit its body
+    (one built per squash and options; a misfit is a note)."""
     from coevolve.robots import make_body
 
     bodies: dict[tuple, Any] = {}
@@ -109,21 +110,78 @@ def _pictures(robot: str, entries: list[dict[str, Any]],
             bodies[key] = make_body(robot, squash, **options)
         return bodies[key]
 
-    first = entries[0]
-    initial = body_of(first["squash"], first["options"])
-    items, labels = [(initial, initial.zeros())], ["hand-designed"]
+    initial = body_of(entries[0]["squash"], entries[0]["options"])
+    checked = []
     for e in entries:
         body = body_of(e["squash"], e["options"])
         try:
-            genes = body.check(e["genes"])
+            checked.append((e, body, body.check(e["genes"])))
         except ValueError as exc:
             notes.append(f"{robot} seed {e['seed']}: {exc}")
-            continue
+    return initial, checked
+
+
+def _pictures(robot: str, initial: Any, checked: list) -> list[tuple[str, np.ndarray]]:
+    """(label, image) of the hand-designed body and of each checked entry, at one scale."""
+    from coevolve.render import render_bodies
+
+    items, labels = [(initial, initial.zeros())], ["hand-designed"]
+    for e, body, genes in checked:
         items.append((body, genes))
         seed = "?" if e["seed"] is None else e["seed"]
         labels.append(f"seed {seed} · post-eval {e['post_eval']:.1f}")
     images = render_bodies(items, robot_display(robot).picture)
     return list(zip(labels, images, strict=True))
+
+
+def changes(robot: str, checked: list) -> pd.DataFrame:
+    """One row per checked entry and gene: the best body's value against the hand-designed
+    default. `reach` is the change as a share of the gene's reach (default ± delta: -1 its one
+    end, 1 the other), so that genes of any unit and range compare."""
+    rows = []
+    for e, body, genes in checked:
+        values = body.physical(genes)
+        for gene in body.genes:
+            value = float(values[gene.name])
+            rows.append({"robot": robot, "seed": e["seed"], "post_eval": e["post_eval"],
+                         "gene": gene.name, "unit": gene.unit, "default": gene.default,
+                         "value": value, "change": value - gene.default,
+                         "reach": (value - gene.default) / abs(gene.delta)})
+    return pd.DataFrame(rows, columns=CHANGE_COLUMNS)
+
+
+def changes_md(frame: pd.DataFrame, what: str) -> str:
+    """Per robot: how far each run's best body moved from the hand-designed one, then each gene
+    across the runs (how many moved it up and down, and where it ended)."""
+    from .report import md_table
+
+    def pct(x: float) -> str:
+        return f"{100 * x:+.0f} %"
+
+    lines = [f"# {what}", "",
+             "How far each co-evolving run's best body is from the hand-designed one. *Reach*: a "
+             "gene's change as a share of how far it may go (default ± its range: ±100 % is "
+             "the range's end), so genes of any unit compare; *value*: the physical trait.", ""]
+    for robot, g in frame.groupby("robot", sort=False):
+        runs = []
+        for seed, r in g.groupby("seed", sort=True):
+            top = r.loc[r["reach"].abs().idxmax()]
+            runs.append({"seed": int(seed), "post-eval": f"{r['post_eval'].iloc[0]:.1f}",
+                         "mean unsigned reach": f"{100 * r['reach'].abs().mean():.0f} %",
+                         "largest change": f"{top['gene']} {top['value']:.4g} {top['unit']} "
+                         f"(default {top['default']:.4g}, {pct(top['reach'])})"})
+        genes = []
+        for name, r in g.groupby("gene", sort=False):
+            genes.append({"gene": name, "unit": r["unit"].iloc[0],
+                          "default": f"{r['default'].iloc[0]:.4g}",
+                          "runs up / down": f"{int((r['change'] > 0).sum())} / "
+                          f"{int((r['change'] < 0).sum())}",
+                          "median value": f"{r['value'].median():.4g}",
+                          "value range": f"{r['value'].min():.4g} – {r['value'].max():.4g}",
+                          "median reach": pct(r["reach"].median())})
+        lines += [f"**{robot_label(robot)}** ({len(runs)} co-evolving runs)", "",
+                  md_table(pd.DataFrame(runs)), "", md_table(pd.DataFrame(genes)), ""]
+    return "\n".join(lines)
 
 
 def _font(points: float):
@@ -201,29 +259,35 @@ def body_figure(ctx: Context, out: Path, *, key: str, title: str, robots: list[s
     if not robots:
         result.missing = nobody
         return result
-    blocks, reasons, counts = [], [], []
+    blocks, reasons, counts, tables = [], [], [], []
     for robot in robots:
         entries = _entries(ctx, robot, notes)
         if not entries:
             reasons.append(f"{robot}: {_why_none(ctx, robot)}")
             continue
         try:
-            pictures = _pictures(robot, entries, notes)
+            initial, checked = _checked(robot, entries, notes)
+            pictures = _pictures(robot, initial, checked)
         except (ValueError, RuntimeError) as exc:  # an unknown body, or coevolve.render's error
             reasons.append(f"{robot}: its bodies cannot be drawn ({exc})")
             continue
         blocks.append((f"{robot_label(robot)} (co-evolving, n = {len(entries)})", pictures))
         counts.append(f"{robot} n = {len(entries)}")
+        tables.append(changes(robot, checked))
     result.notes = reasons + notes
     if not blocks:
         result.missing = "no co-evolving runs with a best body: " + "; ".join(reasons)
         return result
     image = sheet(blocks)
     out.mkdir(parents=True, exist_ok=True)
-    result.paths = [out / f"{key}.png", out / f"{key}.pdf"]
+    result.paths = [out / f"{key}.png", out / f"{key}.pdf", out / f"{key}_bodies.csv",
+                    out / f"{key}_bodies.md"]
     image.save(result.paths[0], dpi=(DPI, DPI), optimize=True)
     # no creation date: the same runs give the same bytes (committed figures change only with data)
     image.save(result.paths[1], "PDF", resolution=DPI, creationDate=None, modDate=None)
+    table = pd.concat(tables, ignore_index=True)
+    table.to_csv(result.paths[2], index=False)
+    result.paths[3].write_text(changes_md(table, f"{title}: how far the bodies moved") + "\n")
     result.caption = (
         f"{what} First picture: the hand-designed body; then the best body of each co-evolving "
         "run (seed, and the post-evaluation of that individual from best.npz), all of a robot "

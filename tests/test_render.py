@@ -298,7 +298,9 @@ def test_body_panels_of_a_real_sweep(sweep, tmp_path, bodies_only):
     _, results, report = analyse([sweep], tmp_path / "out", Options(**FAST))
     by_key = {r.key: r for r in results}
     f5, f7 = by_key["figure5"], by_key["figure7"]
-    assert f5.missing is None and [p.suffix for p in f5.paths] == [".png", ".pdf"]
+    assert f5.missing is None
+    assert [p.name for p in f5.paths] == ["figure5.png", "figure5.pdf", "figure5_bodies.csv",
+                                          "figure5_bodies.md"]
     assert Image.open(f5.paths[0]).size[0] > 300
     assert f5.notes == []  # no cheetah runs: simply absent
     assert "walker n = 2" in f5.caption
@@ -315,7 +317,7 @@ def test_body_panels_label_seed_and_post_eval(sweep, bodies_only):
     ctx = compute(load([sweep]), Options(**FAST))
     notes: list[str] = []
     entries = bodies_only._entries(ctx, "walker", notes)
-    pictures = bodies_only._pictures("walker", entries, notes)
+    pictures = bodies_only._pictures("walker", *bodies_only._checked("walker", entries, notes))
     labels = [label for label, _ in pictures]
     stored = []
     for seed in (0, 1):
@@ -324,6 +326,37 @@ def test_body_panels_label_seed_and_post_eval(sweep, bodies_only):
     assert labels == ["hand-designed", f"seed 0 · post-eval {stored[0]:.1f}",
                       f"seed 1 · post-eval {stored[1]:.1f}"]
     assert all(im.shape == (190, 150, 3) for _, im in pictures) and not notes
+
+
+def test_body_changes_are_each_best_bodys_genes_against_the_hand_designed(sweep, tmp_path,
+                                                                          bodies_only):
+    """Figure 5's table: per run and gene the physical value of best.npz's body, its change from
+    the default and its reach (the change over the gene's delta), and the Markdown summary."""
+    from analysis.context import Options
+    from analysis.pipeline import analyse
+    from coevolve.robots import make_body
+
+    _, results, _ = analyse([sweep], tmp_path / "out", Options(**FAST))
+    table = pd.read_csv(tmp_path / "out" / "figure5_bodies.csv")
+    body = make_body("walker", "tanh")
+    assert len(table) == 2 * len(body.genes) and set(table["seed"]) == {0, 1}
+    for seed, rows in table.groupby("seed"):
+        with np.load(sweep / "walker" / "coevolving" / f"seed_{seed}" / "best.npz") as z:
+            genes, post_eval = z["body_genes"], float(z["post_eval"])
+        physical = body.physical(genes)
+        assert rows["gene"].tolist() == [g.name for g in body.genes]
+        assert rows["value"].tolist() == pytest.approx([physical[g.name] for g in body.genes])
+        assert (rows["post_eval"] == post_eval).all()
+        # tanh genes: the reach is the squashed gene, signed as the physical change (a gene
+        # whose delta is negative lowers its trait)
+        signs = np.sign([g.delta for g in body.genes])
+        assert rows["reach"].tolist() == pytest.approx((np.tanh(genes) * signs).tolist())
+    assert table["change"].tolist() == pytest.approx((table["value"] - table["default"]).tolist())
+    text = (tmp_path / "out" / "figure5_bodies.md").read_text()
+    assert text.startswith("# Figure 5: co-evolved bodies: how far the bodies moved")
+    up = int((table[table["gene"] == "thigh_radius"]["change"] > 0).sum())
+    assert f"| thigh_radius | m | 0.05 | {up} / {2 - up} |" in text
+    assert "figure5_bodies.md" in (tmp_path / "out" / "report.md").read_text()
 
 
 def test_body_panels_missing_without_bodies(tmp_path, bodies_only):

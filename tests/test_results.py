@@ -9,6 +9,7 @@ budget), as docs/results.md says.
 from __future__ import annotations
 
 import csv
+import functools
 from pathlib import Path
 
 import pandas as pd
@@ -17,7 +18,7 @@ from helpers import ROOT
 
 from analysis import ablation, load
 from analysis.claims import claims_table
-from analysis.context import Options
+from analysis.context import Context, Options
 from analysis.load import SEED_NOT_CHOSEN
 from analysis.pipeline import compute
 from analysis.report import stats_table
@@ -62,17 +63,39 @@ def _as_committed(table: pd.DataFrame, committed: str) -> None:
     assert table[header].to_csv(index=False) == committed
 
 
+@functools.cache
+def _analysis(docs: Path) -> Context:
+    """The statistics of the runs docs/results (or its first seeds' milestone) reports."""
+    return compute(load.load([RESULTS / "study"], milestone(docs)),
+                   Options(budget=milestone(docs), seeds=analysed_seeds(docs)))
+
+
 @pytest.mark.parametrize("docs", [DOCS, FIRST_SEEDS], ids=["primary", "first-seeds"])
 def test_the_study_tables_are_what_its_runs_give(docs):
     """Every robot the study holds (walker, cheetah, chain7, ...): all are in these tables; and
     so for the first seeds' milestone beside them, when there is one (make results)."""
     committed = {name: _committed(docs / name) for name in ("stats.csv", "groups.csv",
                                                              "claims.csv")}
-    ctx = compute(load.load([RESULTS / "study"], milestone(docs)),
-                  Options(budget=milestone(docs), seeds=analysed_seeds(docs)))
+    ctx = _analysis(docs)
     _as_committed(stats_table(ctx), committed["stats.csv"])
     _as_committed(ctx.groups, committed["groups.csv"])
     _as_committed(claims_table(ctx), committed["claims.csv"])
+
+
+def test_the_body_tables_are_what_the_best_bodies_give(tmp_path):
+    """Figures 5 and 7's tables (how far each co-evolved body moved, gene by gene) are what the
+    analysed runs' best bodies give, byte for byte; the chains' once the study holds them."""
+    from analysis import bodies
+
+    for figure in (bodies.figure5, bodies.figure7):
+        result = figure(_analysis(DOCS), tmp_path)
+        if result.missing:
+            assert not (DOCS / f"{result.key}_bodies.csv").exists(), result.missing
+            continue
+        assert (tmp_path / f"{result.key}_bodies.csv").read_text() == \
+            _committed(DOCS / f"{result.key}_bodies.csv")
+        assert (tmp_path / f"{result.key}_bodies.md").read_text() == \
+            _committed(DOCS / f"{result.key}_bodies.md")
 
 
 def test_the_results_page_shows_the_tables_as_committed():
