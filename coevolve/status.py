@@ -156,22 +156,41 @@ def _groups(runs: Iterable[RunStatus]) -> dict[tuple[str, str], list[RunStatus]]
     return out
 
 
-def pending(sweep_dir: Path, existing: set[Path]) -> tuple[list[RunStatus], dict[Path, int]]:
-    """The jobs of the sweep's latest command (Hydra's multirun.yaml) that have no run directory
-    yet, with their budgets (each job composed as the sweep composes it); and the budget the
-    command gives each run that exists (a larger one extends it)."""
+def enclosing_sweep(target: Path) -> tuple[Path, list[str]] | None:
+    """(the sweep directory `target` is or lies in, its latest command's task overrides): the
+    nearest of `target` and the folders above it, up to a run directory's depth, whose Hydra
+    multirun.yaml places its jobs by robot, condition and seed (None: no such sweep)."""
+    target = Path(target).resolve()
+    for candidate in (target, *list(target.parents)[:len(Path(rundir.DEFAULT_SUBDIR).parts)]):
+        found = rundir.read_sweep_task(candidate)
+        if found is not None:
+            # a sweep whose jobs are placed where only Hydra knows: nothing to say
+            return (candidate, found[0]) if found[1] == rundir.DEFAULT_SUBDIR else None
+    return None
+
+
+def pending(target: Path, existing: set[Path]) -> tuple[list[RunStatus], dict[Path, int]]:
+    """The jobs under `target` of its sweep's latest command (Hydra's multirun.yaml, in `target`
+    or the sweep folder it lies in, so a robot's or condition's folder of a sweep counts them
+    too) that have no run directory yet, with their budgets (each job composed as the sweep
+    composes it); and the budget the command gives each run that exists (a larger one extends
+    it)."""
     from coevolve import plan, sweep
 
-    found = rundir.read_sweep_task(sweep_dir)
-    if found is None or found[1] != rundir.DEFAULT_SUBDIR:
-        return [], {}  # not a sweep, or its jobs are placed where only Hydra knows
-    task = [o for o in found[0] if not sweep.is_hydra_override(o)]
+    found = enclosing_sweep(target)
+    if found is None:
+        return [], {}
+    sweep_dir, overrides = found
+    task = [o for o in overrides if not sweep.is_hydra_override(o)]
     jobs = plan.sweep_jobs(task, None).jobs
     out, budgets = [], {}
+    within = Path(target).resolve()
     for overrides, job in zip(sweep.expand(task), jobs, strict=True):
         given = dict(o.split("=", 1) for o in overrides if "=" in o)
         seed = int(given.get("seed", 0))
-        path = Path(sweep_dir) / job.robot / job.condition / f"seed_{seed}"
+        path = sweep_dir / job.robot / job.condition / f"seed_{seed}"
+        if not path.is_relative_to(within):
+            continue
         if path.resolve() not in existing:
             out.append(RunStatus(path, job.robot, job.condition, seed, PENDING,
                                  budget=job.budget))
@@ -204,7 +223,8 @@ def collect(dirs: rundir.Dirs, stale_minutes: float = 15.0) -> list[RunStatus]:
     for d in dirs:
         try:
             new, budgets = pending(Path(d), existing)
-            runs += new
+            listed = {r.path.resolve() for r in runs}  # a sweep and a folder of it both named
+            runs += [r for r in new if r.path.resolve() not in listed]
             mark_extensions(runs, budgets)
         except (rundir.RunDirError, ValueError) as err:  # a sweep whose jobs no longer compose
             print(f"status: {d}: the jobs not started yet are not shown ({err})",
