@@ -156,47 +156,44 @@ def _groups(runs: Iterable[RunStatus]) -> dict[tuple[str, str], list[RunStatus]]
     return out
 
 
-def enclosing_sweep(target: Path) -> tuple[Path, list[str]] | None:
-    """(the sweep directory `target` is or lies in, its latest command's task overrides): the
-    nearest of `target` and the folders above it, up to a run directory's depth, whose Hydra
-    multirun.yaml places its jobs by robot, condition and seed (None: no such sweep)."""
+def sweeps_for(target: Path) -> list[tuple[Path, list[str]]]:
+    """(directory, latest command's task overrides) of each sweep whose jobs may lie under
+    `target`: the sweep it is or lies in (a robot's, condition's or run's folder of it), else
+    every sweep below it (a folder of several sweeps). Only sweeps whose multirun.yaml places
+    jobs by robot, condition and seed count: elsewhere only Hydra knows where they go."""
     target = Path(target).resolve()
     for candidate in (target, *list(target.parents)[:len(Path(rundir.DEFAULT_SUBDIR).parts)]):
         found = rundir.read_sweep_task(candidate)
         if found is not None:
-            # a sweep whose jobs are placed where only Hydra knows: nothing to say
-            return (candidate, found[0]) if found[1] == rundir.DEFAULT_SUBDIR else None
-    return None
+            return [(candidate, found[0])] if found[1] == rundir.DEFAULT_SUBDIR else []
+    below = ((d, rundir.read_sweep_task(d)) for d in rundir.find_sweeps(target))
+    return [(d, found[0]) for d, found in below
+            if found is not None and found[1] == rundir.DEFAULT_SUBDIR]
+
+
+def _jobs(sweep_dir: Path, overrides: list[str]) -> Iterable[RunStatus]:
+    """Each job of a sweep command, where its run directory goes, with its budget (composed as
+    the sweep composes it)."""
+    from coevolve import plan, sweep
+
+    task = [o for o in overrides if not sweep.is_hydra_override(o)]
+    for job_overrides, job in zip(sweep.expand(task), plan.sweep_jobs(task, None).jobs,
+                                  strict=True):
+        given = dict(o.split("=", 1) for o in job_overrides if "=" in o)
+        seed = int(given.get("seed", 0))
+        yield RunStatus(sweep_dir / job.robot / job.condition / f"seed_{seed}", job.robot,
+                        job.condition, seed, PENDING, budget=job.budget)
 
 
 def pending(target: Path, existing: set[Path]) -> tuple[list[RunStatus], dict[Path, int]]:
-    """The jobs under `target` of its sweep's latest command (Hydra's multirun.yaml, in `target`
-    or the sweep folder it lies in, so a robot's or condition's folder of a sweep counts them
-    too) that have no run directory yet, with their budgets (each job composed as the sweep
-    composes it); and the budget the command gives each run that exists (a larger one extends
-    it)."""
-    from coevolve import plan, sweep
-
-    found = enclosing_sweep(target)
-    if found is None:
-        return [], {}
-    sweep_dir, overrides = found
-    task = [o for o in overrides if not sweep.is_hydra_override(o)]
-    jobs = plan.sweep_jobs(task, None).jobs
-    out, budgets = [], {}
+    """The jobs under `target` of its sweeps' latest commands (`sweeps_for`: Hydra's
+    multirun.yaml in `target`, above it or below it) that have no run directory yet; and the
+    budget the command gives each run that exists (a larger one extends it)."""
     within = Path(target).resolve()
-    for overrides, job in zip(sweep.expand(task), jobs, strict=True):
-        given = dict(o.split("=", 1) for o in overrides if "=" in o)
-        seed = int(given.get("seed", 0))
-        path = sweep_dir / job.robot / job.condition / f"seed_{seed}"
-        if not path.is_relative_to(within):
-            continue
-        if path.resolve() not in existing:
-            out.append(RunStatus(path, job.robot, job.condition, seed, PENDING,
-                                 budget=job.budget))
-        else:
-            budgets[path.resolve()] = job.budget
-    return out, budgets
+    jobs = [job for found in sweeps_for(target) for job in _jobs(*found)
+            if job.path.is_relative_to(within)]
+    return ([job for job in jobs if job.path.resolve() not in existing],
+            {job.path.resolve(): job.budget for job in jobs if job.path.resolve() in existing})
 
 
 def mark_extensions(runs: list[RunStatus], budgets: dict[Path, int]) -> None:

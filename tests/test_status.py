@@ -126,10 +126,12 @@ def test_jobs_not_started_are_pending_and_other_configs_are_marked(tmp_path):
     assert "other config (" in _row(text, 9) and "es.sigma=0.5" in _row(text, 9)
     assert "other config" not in _row(text, 0)
     assert "other config" not in _row(text, 7)  # a key it lacks reads as None, as it was
-    # a robot's or a condition's folder of the sweep counts the sweep's jobs not started
-    # under it (it read only the runs there, so its campaign's end came too soon); named
-    # beside the sweep, a job is listed once; a run directory is itself alone
-    for dirs in ([sweep / "walker"], [sweep / "walker" / "fixed"], [sweep, sweep / "walker"]):
+    # a robot's or a condition's folder of the sweep, and a folder holding sweeps, count the
+    # sweep's jobs not started under it (they read only the runs there, so their campaign's
+    # end came too soon); named beside the sweep, a job is listed once; a run directory is
+    # itself alone
+    for dirs in ([sweep / "walker"], [sweep / "walker" / "fixed"], [tmp_path],
+                 [sweep, sweep / "walker"]):
         assert _row(status.render(status.collect(dirs), dirs), 2).split()[3] == "pending", dirs
     assert [r.state for r in status.collect([sweep / "walker" / "fixed" / "seed_0"])] == \
         ["finished"]

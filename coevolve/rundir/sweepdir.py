@@ -33,27 +33,38 @@ def as_dirs(dirs: Dirs) -> list[Path]:
     return [Path(d) for d in dirs]
 
 
+def _walk(top: Path) -> Iterable[tuple[Path, list[str]]]:
+    """(directory, its file names) for `top` and every directory under it, but for hidden ones
+    (.hydra, .jobs) and a run directory's own subdirectories."""
+    if not top.is_dir():
+        raise FileNotFoundError(f"{top} does not exist or is not a directory")
+    for root, subdirs, files in os.walk(top):
+        subdirs[:] = sorted(d for d in subdirs if not d.startswith("."))
+        if GENERATIONS in files or PROVENANCE in files:
+            subdirs[:] = []
+        yield Path(root), files
+
+
 def find_runs(dirs: Dirs) -> list[Path]:
     """Every run directory under `dirs` (one directory or several: `as_dirs`) holding
     generations.csv or provenance.json, once.
 
     Recursive, because sweeps nest (`<sweep>/<robot>/<condition>/seed_<n>`) and single runs
-    don't; hidden directories (.hydra, .jobs) are skipped and a run's own subdirectories are
-    not searched."""
+    don't."""
     seen: set[Path] = set()
     found: list[Path] = []
     for top in as_dirs(dirs):
-        if not top.is_dir():
-            raise FileNotFoundError(f"{top} does not exist or is not a directory")
-        for root, subdirs, files in os.walk(top):
-            subdirs[:] = sorted(d for d in subdirs if not d.startswith("."))
-            if GENERATIONS in files or PROVENANCE in files:
-                resolved = Path(root).resolve()
-                if resolved not in seen:
-                    seen.add(resolved)
-                    found.append(Path(root))
-                subdirs[:] = []
+        for root, files in _walk(top):
+            if (GENERATIONS in files or PROVENANCE in files) and root.resolve() not in seen:
+                seen.add(root.resolve())
+                found.append(root)
     return found
+
+
+def find_sweeps(top: Path) -> list[Path]:
+    """Every sweep directory under `top`, itself included: those holding Hydra's multirun.yaml
+    (a study's folder may hold several sweeps, e.g. results/study and results/decay/l2)."""
+    return [root for root, files in _walk(Path(top)) if SWEEP_RECORD in files]
 
 
 def locked_dirs(top: Path) -> list[Path]:
@@ -144,5 +155,5 @@ def read_jobs(sweep_dir: Path, command: str | None) -> tuple[list[dict[str, Any]
     return sorted(records, key=lambda r: r.get("job", 0)), problems
 
 
-__all__ = ["Dirs", "as_dirs", "find_runs", "locked_dirs", "open_jobs", "read_jobs",
+__all__ = ["Dirs", "as_dirs", "find_runs", "find_sweeps", "locked_dirs", "open_jobs", "read_jobs",
            "read_sweep_task", "write_job"]
