@@ -137,7 +137,8 @@ def _pictures(robot: str, initial: Any, checked: list) -> list[tuple[str, np.nda
 def changes(robot: str, checked: list) -> pd.DataFrame:
     """One row per checked entry and gene: the best body's value against the hand-designed
     default. `reach` is the change as a share of the gene's reach (default ± delta: -1 its one
-    end, 1 the other), so that genes of any unit and range compare."""
+    end, 1 the other), so that genes of any unit and range compare; 0 for a gene given no range
+    (e.g. `robot.change_rate=0`), which cannot move."""
     rows = []
     for e, body, genes in checked:
         values = body.physical(genes)
@@ -146,7 +147,8 @@ def changes(robot: str, checked: list) -> pd.DataFrame:
             rows.append({"robot": robot, "seed": e["seed"], "post_eval": e["post_eval"],
                          "gene": gene.name, "unit": gene.unit, "default": gene.default,
                          "value": value, "change": value - gene.default,
-                         "reach": (value - gene.default) / abs(gene.delta)})
+                         "reach": (value - gene.default) / abs(gene.delta) if gene.delta
+                         else 0.0})
     return pd.DataFrame(rows, columns=CHANGE_COLUMNS)
 
 

@@ -359,6 +359,19 @@ def test_body_changes_are_each_best_bodys_genes_against_the_hand_designed(sweep,
     assert "figure5_bodies.md" in (tmp_path / "out" / "report.md").read_text()
 
 
+def test_a_gene_given_no_range_has_no_reach():
+    """robot.change_rate=0 freezes every gene (its delta is 0): its reach is 0, not a division
+    by zero that would lose Figure 5."""
+    from analysis import bodies
+    from coevolve.robots import make_body
+
+    body = make_body("walker", "tanh", change_rate=0.0)
+    table = bodies.changes("walker", [({"seed": 0, "post_eval": 1.0}, body,
+                                       np.ones(body.n_genes))])
+    assert len(table) == body.n_genes and (table["reach"] == 0).all()
+    assert (table["change"] == 0).all()
+
+
 def test_body_panels_missing_without_bodies(tmp_path, bodies_only):
     from analysis.context import Options
     from analysis.pipeline import analyse
