@@ -16,8 +16,10 @@ and a part per step (PyBullet's `stepSimulation`, contacts, the network). Two so
   `~/.cache/coevolve`) and measured again when the machine, the packages or the episode code
   change. A core shared with other work runs slower even in CPU seconds (about twice, on a 2-core
   machine with nine busy processes), so a calibration made on a busy machine, or whose repeats
-  disagree, or whose fixed part came out negative (timing noise), is said to be skewed, with
-  why, and not cached;
+  disagree, is said to be skewed, with why, and not cached. A fixed part that fits below zero is
+  taken as zero and is no sign of skew: a chain's first steps cost less than its later ones (it
+  is still settling onto the ground), so its fit comes out below zero on a quiet machine too,
+  and zero prices every episode on the slow side;
 - **bench.json** (`make bench`): `env_steps_per_s_<robot>` (our episode loop, random actions, no
   network) and `rebuild_ms_<robot>`; a little optimistic, as it leaves the network out.
 """
@@ -80,17 +82,11 @@ class Calibration:
     skew: tuple[str, ...] = ()
 
 
-def _line(short: float, long: float, short_steps: int, long_steps: int) -> tuple[float, float]:
-    """(fixed part, per step) of the line through (short_steps, short s), (long_steps, long s)."""
-    step = (long - short) / (long_steps - short_steps)
-    return short - step * short_steps, step
-
-
 def fit(short: float, long: float, short_steps: int = SHORT, long_steps: int = LONG) -> Speed:
     """The line through (short_steps, short s) and (long_steps, long s); a negative fixed part
-    (timing noise) is taken as zero."""
-    fixed, step = _line(short, long, short_steps, long_steps)
-    return Speed(max(0.0, fixed), step)
+    (first steps cheaper than later ones, or timing noise) is taken as zero, which errs slow."""
+    step = (long - short) / (long_steps - short_steps)
+    return Speed(max(0.0, short - step * short_steps), step)
 
 
 # ------------------------------------------------------------------------------- calibration
@@ -162,16 +158,13 @@ def _episode_seconds(robot: str, lengths: Sequence[int], bodies: int) -> np.ndar
 
 def skew(robot: str, seconds: np.ndarray, short: int, long: int) -> list[str]:
     """Why one robot's calibration (`_episode_seconds` at `short` and `long`) is timing noise
-    rather than this machine's speed: repeats that disagree, or a fixed part below zero."""
-    out = []
+    rather than this machine's speed: repeats whose per-step costs disagree. (A fixed part below
+    zero is not one: see the module docstring.)"""
     per_step = (seconds[:, 1] - seconds[:, 0]) / (long - short)
     if per_step.min() <= 0 or per_step.max() / per_step.min() > SPREAD:
-        out.append(f"{robot}: the per-step costs of its {len(per_step)} repeats differ "
-                   f"({', '.join(f'{1e6 * s:.0f}' for s in per_step)} µs)")
-    if _line(*seconds.mean(axis=0), short, long)[0] < 0:
-        out.append(f"{robot}: its fixed per-episode cost came out below zero (taken as 0, so "
-                   f"every episode length would get the same speed)")
-    return out
+        return [f"{robot}: the per-step costs of its {len(per_step)} repeats differ "
+                f"({', '.join(f'{1e6 * s:.0f}' for s in per_step)} µs)"]
+    return []
 
 
 def busy() -> list[str]:

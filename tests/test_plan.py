@@ -143,22 +143,37 @@ def test_a_skewed_calibration_is_said_and_not_cached(tmp_path, monkeypatch, caps
     the same, and it was cached with no warning."""
     # CPU seconds at 10 and 1000 steps of three random brains (rows)
     noisy = np.array([[0.004, 0.5], [0.004, 0.9], [0.006, 0.4]])  # repeats ×2.3 apart
-    clipped = np.array([[0.001, 0.5], [0.0011, 0.5], [0.0009, 0.5]])  # fixed part below 0
     steady = np.array([[0.0032, 0.203], [0.003, 0.2], [0.0031, 0.21]])
     monkeypatch.setattr(throughput.os, "getloadavg", lambda: (0.5, 0.5, 0.5))
-    for seconds, why in ((noisy, "repeats differ"), (clipped, "came out below zero")):
-        monkeypatch.setattr(throughput, "_episode_seconds", lambda *a, s=seconds: s)
-        path = tmp_path / why / "throughput.json"
-        speeds = throughput.cached(["walker"], path=path)
-        assert any(why in w and "not cached" in w for w in speeds.warnings), speeds.warnings
-        assert "not cached" in speeds.source and not path.exists()
-        assert any(line.startswith("warning: the calibration looks skewed")
-                   for line in plan.report([], speeds, 2).splitlines())
+    monkeypatch.setattr(throughput, "_episode_seconds", lambda *a: noisy)
+    path = tmp_path / "noisy" / "throughput.json"
+    speeds = throughput.cached(["walker"], path=path)
+    assert any("repeats differ" in w and "not cached" in w for w in speeds.warnings)
+    assert "not cached" in speeds.source and not path.exists()
+    assert any(line.startswith("warning: the calibration looks skewed")
+               for line in plan.report([], speeds, 2).splitlines())
     monkeypatch.setattr(throughput, "_episode_seconds", lambda *a: steady)
     assert throughput.calibrate(["walker"]).skew == ()
     monkeypatch.setattr(throughput.os, "getloadavg", lambda: (9.2, 9.0, 9.1))
     busy = throughput.cached(["walker"], path=tmp_path / "busy.json")
     assert "load average 9.2 on" in busy.warnings[0] and not (tmp_path / "busy.json").exists()
+
+
+def test_a_chain_whose_first_steps_are_cheaper_is_not_called_skewed(tmp_path, monkeypatch):
+    """chain13 on a quiet machine: every repeat's 10 first steps cost 1.1-1.4 ms each against
+    1.7 ms over 1000, so the fitted fixed part is below zero (-4.5 ms), which is the robot, not
+    noise; it was called skewed, not cached, and the user told to find a quieter machine."""
+    quiet_chain13 = np.array([[0.0112, 1.6378], [0.0120, 1.8564], [0.0139, 1.5922]])
+    monkeypatch.setattr(throughput.os, "getloadavg", lambda: (0.5, 0.5, 0.5))
+    monkeypatch.setattr(throughput, "_episode_seconds", lambda *a: quiet_chain13)
+    path = tmp_path / "throughput.json"
+    speeds = throughput.cached(["chain13"], path=path)
+    assert speeds.warnings == () and path.exists()
+    chain = speeds.speeds["chain13"]
+    # the fixed part taken as zero: every episode length priced at the per-step cost, which is
+    # slower than the 10-step episodes measured
+    assert chain.episode_seconds == 0.0
+    assert chain.steps_per_second(10) < 10 / quiet_chain13[:, 0].mean()
 
 
 def test_calibration_is_cached_per_machine_and_code(tmp_path, monkeypatch):
