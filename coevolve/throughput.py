@@ -17,9 +17,9 @@ and a part per step (PyBullet's `stepSimulation`, contacts, the network). Two so
   change. A core shared with other work runs slower even in CPU seconds (about twice, on a 2-core
   machine with nine busy processes), so a calibration made on a busy machine, or whose repeats
   disagree, is said to be skewed, with why, and not cached. A fixed part that fits below zero is
-  taken as zero and is no sign of skew: a chain's first steps cost less than its later ones (it
-  is still settling onto the ground), so its fit comes out below zero on a quiet machine too,
-  and zero prices every episode on the slow side;
+  taken as zero and is no sign of skew: a chain's first steps cost less than its later ones, so
+  its fit comes out below zero on a quiet machine too, and zero prices every episode on the
+  slow side;
 - **bench.json** (`make bench`): `env_steps_per_s_<robot>` (our episode loop, random actions, no
   network) and `rebuild_ms_<robot>`; a little optimistic, as it leaves the network out.
 """
