@@ -1,0 +1,6 @@
+- robot=walker
+- condition=pre_evolved
+- condition.source_sweep=/work/main/results/study
+- seed=18
+- budget=study
+- budget.steps=5000000
