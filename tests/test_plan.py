@@ -140,7 +140,8 @@ def test_calibration_measures_real_episodes():
 
 def test_a_skewed_calibration_is_said_and_not_cached(tmp_path, monkeypatch, capsys):
     """On a busy machine the fixed part came out 0 (clipped), the 10- and 1000-step columns were
-    the same, and it was cached with no warning."""
+    the same, and it was cached with no warning: a busy machine, or repeats that disagree, is
+    said and not cached (the clipping alone is no sign: the next test)."""
     # CPU seconds at 10 and 1000 steps of three random brains (rows)
     noisy = np.array([[0.004, 0.5], [0.004, 0.9], [0.006, 0.4]])  # repeats ×2.3 apart
     steady = np.array([[0.0032, 0.203], [0.003, 0.2], [0.0031, 0.21]])
@@ -160,9 +161,10 @@ def test_a_skewed_calibration_is_said_and_not_cached(tmp_path, monkeypatch, caps
 
 
 def test_a_chain_whose_first_steps_are_cheaper_is_not_called_skewed(tmp_path, monkeypatch):
-    """chain13 on a quiet machine: every repeat's 10 first steps cost 1.1-1.4 ms each against
-    1.7 ms over 1000, so the fitted fixed part is below zero (-4.5 ms), which is the robot, not
-    noise; it was called skewed, not cached, and the user told to find a quieter machine."""
+    """chain13 measured here, load below the cores: every repeat's 10 first steps cost 1.1-1.4 ms
+    each against 1.7 ms over 1000, so the fitted fixed part is below zero (-4.6 ms), which is
+    the robot, not noise; it was called skewed, not cached, and the user told to find a quieter
+    machine."""
     quiet_chain13 = np.array([[0.0112, 1.6378], [0.0120, 1.8564], [0.0139, 1.5922]])
     monkeypatch.setattr(throughput.os, "getloadavg", lambda: (0.5, 0.5, 0.5))
     monkeypatch.setattr(throughput, "_episode_seconds", lambda *a: quiet_chain13)
