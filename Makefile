@@ -124,9 +124,10 @@ study-pre-evolved-%:
 	$(MAKE) results
 
 # the milestone docs/results.md reports: every run as it stood when it finished MILESTONE steps
-# and the seeds its statistics take: the n = 10 milestone (0-9) while seeds 10-19 run (issue 16,
-# stage 1); RESULT_SEEDS= (every seed) once all 20 of every walker condition have finished
-RESULT_SEEDS ?= 0-9
+# and the seeds its statistics take: every seed (empty) since stage 1 of issue 16 ended on
+# 2026-12-18 with all 20 runs of every walker condition finished; RESULT_SEEDS=0-9 gives the
+# n = 10 milestone alone
+RESULT_SEEDS ?=
 MILESTONE ?= $(STUDY_STEPS)
 # beside the analysis of every seed, the first seeds' milestone (n = 10) in docs/results/n10
 FIRST_SEEDS ?= 0-9

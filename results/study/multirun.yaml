@@ -23,7 +23,8 @@ hydra:
     params: null
   help:
     app_name: coevolve
-    header: 'coevolve: body and brain co-evolution with OpenAI-ES on PyBullet locomotors
+    header: 'coevolve: body and brain co-evolution with OpenAI-ES (or es=sep_cmaes)
+      on PyBullet locomotors
 
       (Pagliuca & Nolfi, "The Dynamic of Body and Brain Co-Evolution").
 
@@ -137,16 +138,15 @@ hydra:
     - hydra/launcher=local
     - hydra.mode=MULTIRUN
     task:
-    - robot=walker
-    - condition=pre_evolved
-    - condition.source_sweep=/work/main/results/study
-    - seed=range(20)
+    - robot=cheetah
+    - condition=fixed,coevolving
+    - seed=range(10)
     - budget=study
     - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=5000000,budget=study,condition.source_sweep=/work/main/results/study,condition=pre_evolved,robot=walker,seed=range(20)
+    override_dirname: budget.steps=5000000,budget=study,condition=fixed,coevolving,robot=cheetah,seed=range(10)
     id: ???
     num: ???
     config_name: config
@@ -160,12 +160,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/study
+    cwd: /work/study2
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/study/coevolve/conf
+    - path: /work/study2/coevolve/conf
       schema: file
       provider: main
     - path: ''
@@ -174,9 +174,10 @@ hydra:
     output_dir: ???
     choices:
       logger: none
+      es: openai_es
       budget: study
-      condition: pre_evolved
-      robot: walker
+      condition: fixed
+      robot: cheetah
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: coevolve
@@ -188,30 +189,35 @@ hydra:
       hydra/output: default
   verbose: false
 robot:
-  name: walker
+  name: cheetah
   change_rate: 0.2
   angle_range: null
   limit_range: null
-  start_lift: 0.0
-  power: 0.4
+  start_lift: null
+  power: 0.9
   motor_coefs:
-  - 100.0
-  - 100.0
+  - 120.0
+  - 90.0
+  - 60.0
+  - 140.0
+  - 60.0
   - 30.0
-  - 100.0
-  - 100.0
-  - 30.0
-  min_height: 0.8
+  min_height: 0.3
   max_pitch: 1.0
-  fall_links: []
-  limit_penalty: 0.0
+  fall_links:
+  - torso
+  - bthigh
+  - bshin
+  - fthigh
+  - fshin
+  limit_penalty: 0.1
   floor_penalty: 0.0
   energy_coef: 0.0
   options: null
 condition:
-  name: pre_evolved
+  name: fixed
   source: null
-  source_sweep: /work/main/results/study
+  source_sweep: null
   options: null
 budget:
   name: study
@@ -223,6 +229,7 @@ evaluation:
   post_eval_episodes: 3
   final_episodes: 10
 es:
+  name: openai_es
   pairs: 20
   sigma: 0.02
   stepsize: 0.01
