@@ -129,12 +129,13 @@ study-pre-evolved-%:
 # n = 10 milestone alone
 RESULT_SEEDS ?=
 MILESTONE ?= $(STUDY_STEPS)
-# beside the analysis of every seed, the first seeds' milestone (n = 10) in docs/results/n10
+# beside the analysis of every seed, the walker's first-seeds milestone (n = 10) in
+# docs/results/n10: the walker only, the one robot whose seeds grew from 10 to 20
 FIRST_SEEDS ?= 0-9
 results: ## every figure and table of docs/results.md, from the committed runs under results/
 	$(PY) -m analysis.ablation $(RESULTS)/decay --key es.decay --out docs/results/decay
 	$(PY) -m analysis $(RESULTS)/study --budget $(MILESTONE) $(if $(RESULT_SEEDS),--seeds $(RESULT_SEEDS)) --out docs/results
-	$(if $(RESULT_SEEDS),,$(PY) -m analysis $(RESULTS)/study --budget $(MILESTONE) --seeds $(FIRST_SEEDS) --out docs/results/n10)
+	$(if $(RESULT_SEEDS),,$(PY) -m analysis $(RESULTS)/study/walker --budget $(MILESTONE) --seeds $(FIRST_SEEDS) --out docs/results/n10)
 	$(PY) -m analysis.showcase $(RESULTS)/study --budget $(MILESTONE) $(if $(RESULT_SEEDS),--seeds $(RESULT_SEEDS)) --out docs/results/robots
 	$(PY) -m analysis.embed docs/results.md
 

@@ -26,8 +26,10 @@ from coevolve.evolution.es import ESSettings
 from coevolve.records import WALL_CLOCK_COLUMNS
 
 RESULTS, DOCS = ROOT / "results", ROOT / "docs" / "results"
-# the n = 10 milestone beside the n = 20 result, once the statistics take every seed (issue 16)
+# the walker's n = 10 milestone beside the n = 20 result, once the statistics take every seed
+# (issue 16): the walker's runs only, the one robot whose seeds grew
 FIRST_SEEDS = DOCS / "n10"
+SWEEPS = {DOCS: RESULTS / "study", FIRST_SEEDS: RESULTS / "study" / "walker"}
 
 
 def _committed(path: Path) -> str:
@@ -66,7 +68,7 @@ def _as_committed(table: pd.DataFrame, committed: str) -> None:
 @functools.cache
 def _analysis(docs: Path) -> Context:
     """The statistics of the runs docs/results (or its first seeds' milestone) reports."""
-    return compute(load.load([RESULTS / "study"], milestone(docs)),
+    return compute(load.load([SWEEPS[docs]], milestone(docs)),
                    Options(budget=milestone(docs), seeds=analysed_seeds(docs)))
 
 
