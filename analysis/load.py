@@ -60,7 +60,7 @@ def _hashable(value: Any) -> Any:
     return json.dumps(value, default=str) if isinstance(value, list | tuple) else value
 
 
-def at_milestone(milestone: float, prov: dict[str, Any], done: dict[str, Any] | None,
+def at_milestone(milestone: float, run: rundir.RunSummary, done: dict[str, Any] | None,
                  gens: pd.DataFrame | None, var: pd.DataFrame | None):
     """The run as it stood when it finished the budget `milestone` (`done`: the re-test made
     then), even if it has been extended since (its rows up to then never change:
@@ -71,9 +71,9 @@ def at_milestone(milestone: float, prov: dict[str, Any], done: dict[str, Any] | 
         return None if table is None else table[table["steps"] <= steps].reset_index(drop=True)
 
     if done is None:
-        steps = prov.get("steps_done", "?")
+        steps = "?" if run.steps_done is None else f"{run.steps_done:,}"
         return (UNFINISHED, f"not finished at the {milestone:,.0f}-step milestone (status "
-                f"{prov.get('status')!r}, {steps} steps)", None, upto(gens, milestone),
+                f"{run.recorded!r}, {steps} steps)", None, upto(gens, milestone),
                 upto(var, milestone))
     return FINISHED, None, done, upto(gens, done["steps"]), upto(var, done["steps"])
 
@@ -97,7 +97,7 @@ def read_run(path: Path, run_id: int, problems: list[str], milestone: float | No
     best_dir: Path | None = path
     if milestone is not None and prov:
         done = read(lambda p: rundir.final_at(p, milestone))
-        status, reason, final, gens, var = at_milestone(milestone, prov, done, gens, var)
+        status, reason, final, gens, var = at_milestone(milestone, run, done, gens, var)
         error, budget = None, milestone
         best_dir = read(lambda p: rundir.best_dir_at(p, milestone))
 

@@ -57,6 +57,22 @@ def test_the_summary_gives_identity_state_last_row_config_and_code_versions(swee
     assert said.reason == "provenance says finished but final.json is missing"
 
 
+def test_a_running_run_says_how_far_its_rows_go_not_the_zero_it_started_with(sweep):
+    """A run records steps_done in provenance.json when it starts (0), stops or finishes; while
+    it runs, its rows are how far it has got, and that is what its reason says, in the summary
+    and at an analysis milestone it has not reached (a running cheetah read "0 steps")."""
+    run_dir = sweep / "walker" / "fixed" / "seed_3"
+    _prov(run_dir, steps_done=0)  # what the runner writes as a run starts
+    run = rundir.run_summary(run_dir)
+    steps = int(run.generations["steps"].iloc[-1])
+    assert steps > 0 and run.steps_done == steps
+    assert run.reason == f"status 'running', {steps:,} of 1,000,000 steps"
+    data = load.load([sweep], 2_000_000)
+    reason = data.runs.set_index("seed").loc[3, "reason"]
+    assert reason == (f"not finished at the 2,000,000-step milestone (status 'running', "
+                      f"{steps:,} steps)")
+
+
 def test_a_damaged_file_is_a_problem_of_the_summary_never_an_exception(sweep):
     run_dir = sweep / "walker" / "fixed" / "seed_0"
     (run_dir / rundir.FINAL).write_text("{not json")

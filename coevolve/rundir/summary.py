@@ -111,8 +111,18 @@ class RunSummary:
             return "no provenance.json"
         if self.recorded == FINISHED:
             return "provenance says finished but final.json is missing"
-        return (f"status {self.recorded!r}, {self.provenance.get('steps_done', '?')} of "
-                f"{self.budget} steps")
+        done = "?" if self.steps_done is None else f"{self.steps_done:,}"
+        budget = "?" if self.budget is None else f"{self.budget:,}"
+        return f"status {self.recorded!r}, {done} of {budget} steps"
+
+    @property
+    def steps_done(self) -> int | None:
+        """How far the run has got: its last generation row's steps. provenance.json's
+        steps_done is written only when the run starts, stops or finishes, so while a run runs
+        (or after a SIGKILL) it still says where it stood then; it is the answer only for a run
+        without rows (None: neither)."""
+        steps = self.last.get("steps", self.provenance.get("steps_done"))
+        return None if steps is None else int(steps)
 
     @property
     def last(self) -> dict[str, Any]:
