@@ -126,7 +126,7 @@ def review(paths: rundir.Dirs) -> tuple[list[dict[str, Any]], dict[str, list[Any
         rows.append({
             "run": str(run_dir), "robot": run.robot, "condition": run.condition,
             "seed": run.seed, "status": status,
-            "steps": int(last["steps"]) if "steps" in last else 0,
+            "steps": run.steps_done or 0,
             "budget": run.budget,
             "best_post_eval": float(last["best_post_eval"]) if "best_post_eval" in last else None,
             "commit": (run.commit or "")[:10] or None,

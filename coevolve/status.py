@@ -103,9 +103,9 @@ def read_run(run_dir: Path, held: Mapping[lock.FileId, int], stale_seconds: floa
     s.config = {k: v for k, v in run.flat_config.items()
                 if not k.startswith(NON_RESULT_KEYS) and k not in IDENTITY_KEYS}
     s.commit = run.commit
+    s.steps = run.steps_done or 0
     gens = run.generations
     if gens is not None and len(gens):
-        s.steps = int(gens["steps"].iloc[-1])
         s.best = float(gens["best_post_eval"].iloc[-1])
         tail = gens.tail(RECENT + 1)
         span = float(tail["wall_time"].iloc[-1] - tail["wall_time"].iloc[0])
