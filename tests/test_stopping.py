@@ -142,34 +142,38 @@ def test_a_run_stopped_before_its_first_generation(reference, tmp_path):
 
 
 # ------------------------------------------------------------------------------- sweeps
-SWEEP = ("robot=walker", "condition=fixed,coevolving", "seed=0,1", "budget.steps=3000", *SMALL,
-         "evaluation.workers=1")
+SWEEP = ("robot=walker", "condition=fixed,coevolving", "seed=0,1", *SMALL, "evaluation.workers=1")
 
 
-def start_sweep(sweep_dir: Path, *launcher: str) -> subprocess.Popen[str]:
+def start_sweep(sweep_dir: Path, *launcher: str, steps: int = 3000) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [PYTHON, "-m", "coevolve", "-m", *SWEEP, *launcher, f"hydra.sweep.dir={sweep_dir}"],
+        [PYTHON, "-m", "coevolve", "-m", *SWEEP, f"budget.steps={steps}", *launcher,
+         f"hydra.sweep.dir={sweep_dir}"],
         cwd=sweep_dir.parent, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True, start_new_session=True)
 
 
-@pytest.mark.parametrize("launcher,busy,then", [
+# Four jobs at once on 2 cores start seconds apart: when the last wrote its 2nd row the first
+# had written 7, about all of a 3000-step run (measured beside a nice-19 job), so a run could
+# finish before the signal and the test failed on a busy machine; 12,000 steps (~28 rows) give
+# the margin.
+@pytest.mark.parametrize("launcher,busy,then,steps", [
     # the basic launcher: the second job runs when stopped, the first is done
-    ((), ["walker/fixed/seed_1"], "2 ran, 1 resumed, 1 already finished"),
+    ((), ["walker/fixed/seed_1"], "2 ran, 1 resumed, 1 already finished", 3000),
     (("hydra/launcher=local", "hydra.launcher.n_jobs=2"),  # joblib: two jobs at once
-     ["walker/fixed/seed_0", "walker/fixed/seed_1"], "2 ran, 2 resumed"),
+     ["walker/fixed/seed_0", "walker/fixed/seed_1"], "2 ran, 2 resumed", 3000),
     (("hydra/launcher=submitit_local", "hydra.launcher.cpus_per_task=1",  # all four at once
       "hydra.launcher.timeout_min=5"), [f"walker/{c}/seed_{s}" for c in ("fixed", "coevolving")
-                                        for s in (0, 1)], "4 resumed"),
+                                        for s in (0, 1)], "4 resumed", 12_000),
 ], ids=["basic", "joblib", "submitit_local"])
 def test_sigterm_to_a_sweep_stops_its_running_jobs_and_starts_no_other(tmp_path, launcher,
-                                                                       busy, then):
+                                                                       busy, then, steps):
     """SIGTERM to the sweep's command alone: each job running then records its run interrupted
     (a joblib driver passes the signal on to its jobs' processes and waits for them); no other
     job starts; the summary says what stopped it and which runs; exit 143. The same command
     then finishes the sweep."""
     sweep_dir = tmp_path / "multirun"
-    proc = start_sweep(sweep_dir, *launcher)
+    proc = start_sweep(sweep_dir, *launcher, steps=steps)
     for name in busy:
         wait_for_rows(proc, sweep_dir / name, 2, timeout=120)
     out = stop(proc, signal.SIGTERM, to_group=False)
@@ -185,7 +189,7 @@ def test_sigterm_to_a_sweep_stops_its_running_jobs_and_starts_no_other(tmp_path,
     if len(busy) < 4:  # the coevolving runs come after: none started
         assert not any(name.startswith("walker/coevolving") for name in started), started
 
-    again = start_sweep(sweep_dir, *launcher)
+    again = start_sweep(sweep_dir, *launcher, steps=steps)
     out, _ = again.communicate(timeout=300)
     assert again.returncode == 0, out[-3000:]
     assert f"4 jobs: {then}" in out, out[-3000:]
