@@ -71,10 +71,8 @@ def at_milestone(milestone: float, run: rundir.RunSummary, done: dict[str, Any] 
         return None if table is None else table[table["steps"] <= steps].reset_index(drop=True)
 
     if done is None:
-        steps = "?" if run.steps_done is None else f"{run.steps_done:,}"
-        return (UNFINISHED, f"not finished at the {milestone:,.0f}-step milestone (status "
-                f"{run.recorded!r}, {steps} steps)", None, upto(gens, milestone),
-                upto(var, milestone))
+        return (UNFINISHED, f"not finished at the {milestone:,.0f}-step milestone "
+                f"({run.progress})", None, upto(gens, milestone), upto(var, milestone))
     return FINISHED, None, done, upto(gens, done["steps"]), upto(var, done["steps"])
 
 

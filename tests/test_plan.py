@@ -165,9 +165,9 @@ def test_a_chain_whose_first_steps_are_cheaper_is_not_called_skewed(tmp_path, mo
     each against 1.7 ms over 1000, so the fitted fixed part is below zero (-4.6 ms), which is
     the robot, not noise; it was called skewed, not cached, and the user told to find a quieter
     machine."""
-    quiet_chain13 = np.array([[0.0112, 1.6378], [0.0120, 1.8564], [0.0139, 1.5922]])
+    chain13 = np.array([[0.0112, 1.6378], [0.0120, 1.8564], [0.0139, 1.5922]])
     monkeypatch.setattr(throughput.os, "getloadavg", lambda: (0.5, 0.5, 0.5))
-    monkeypatch.setattr(throughput, "_episode_seconds", lambda *a: quiet_chain13)
+    monkeypatch.setattr(throughput, "_episode_seconds", lambda *a: chain13)
     path = tmp_path / "throughput.json"
     speeds = throughput.cached(["chain13"], path=path)
     assert speeds.warnings == () and path.exists()
@@ -175,7 +175,7 @@ def test_a_chain_whose_first_steps_are_cheaper_is_not_called_skewed(tmp_path, mo
     # the fixed part taken as zero: every episode length priced at the per-step cost, which is
     # slower than the 10-step episodes measured
     assert chain.episode_seconds == 0.0
-    assert chain.steps_per_second(10) < 10 / quiet_chain13[:, 0].mean()
+    assert chain.steps_per_second(10) < 10 / chain13[:, 0].mean()
 
 
 def test_calibration_is_cached_per_machine_and_code(tmp_path, monkeypatch):

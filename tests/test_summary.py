@@ -70,7 +70,7 @@ def test_a_running_run_says_how_far_its_rows_go_not_the_zero_it_started_with(swe
     data = load.load([sweep], 2_000_000)
     reason = data.runs.set_index("seed").loc[3, "reason"]
     assert reason == (f"not finished at the 2,000,000-step milestone (status 'running', "
-                      f"{steps:,} steps)")
+                      f"{steps:,} of 1,000,000 steps)")
 
 
 def test_a_damaged_file_is_a_problem_of_the_summary_never_an_exception(sweep):

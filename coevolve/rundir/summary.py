@@ -111,6 +111,11 @@ class RunSummary:
             return "no provenance.json"
         if self.recorded == FINISHED:
             return "provenance says finished but final.json is missing"
+        return self.progress
+
+    @property
+    def progress(self) -> str:
+        """Where the run stands, in words: "status 'running', 963,133 of 5,000,000 steps"."""
         done = "?" if self.steps_done is None else f"{self.steps_done:,}"
         budget = "?" if self.budget is None else f"{self.budget:,}"
         return f"status {self.recorded!r}, {done} of {budget} steps"
