@@ -139,14 +139,15 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - robot=cheetah
-    - condition=fixed,coevolving
+    - condition=pre_evolved
+    - condition.source_sweep=/work/main/results/study
     - seed=range(10)
     - budget=study
     - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=5000000,budget=study,condition=fixed,coevolving,robot=cheetah,seed=range(10)
+    override_dirname: budget.steps=5000000,budget=study,condition.source_sweep=/work/main/results/study,condition=pre_evolved,robot=cheetah,seed=range(10)
     id: ???
     num: ???
     config_name: config
@@ -176,7 +177,7 @@ hydra:
       logger: none
       es: openai_es
       budget: study
-      condition: fixed
+      condition: pre_evolved
       robot: cheetah
       hydra/env: default
       hydra/callbacks: null
@@ -215,9 +216,9 @@ robot:
   energy_coef: 0.0
   options: null
 condition:
-  name: fixed
+  name: pre_evolved
   source: null
-  source_sweep: null
+  source_sweep: /work/main/results/study
   options: null
 budget:
   name: study

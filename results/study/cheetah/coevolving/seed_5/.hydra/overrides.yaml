@@ -1,0 +1,5 @@
+- robot=cheetah
+- condition=coevolving
+- seed=5
+- budget=study
+- budget.steps=5000000

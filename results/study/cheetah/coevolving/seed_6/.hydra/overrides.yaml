@@ -1,0 +1,5 @@
+- robot=cheetah
+- condition=coevolving
+- seed=6
+- budget=study
+- budget.steps=5000000

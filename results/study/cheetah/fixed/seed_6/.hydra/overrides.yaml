@@ -1,0 +1,5 @@
+- robot=cheetah
+- condition=fixed
+- seed=6
+- budget=study
+- budget.steps=5000000

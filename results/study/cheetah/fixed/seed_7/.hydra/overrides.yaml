@@ -1,0 +1,5 @@
+- robot=cheetah
+- condition=fixed
+- seed=7
+- budget=study
+- budget.steps=5000000
