@@ -138,16 +138,15 @@ hydra:
     - hydra/launcher=local
     - hydra.mode=MULTIRUN
     task:
-    - robot=cheetah
-    - condition=pre_evolved
-    - condition.source_sweep=/work/main/results/study
+    - robot=chain7
+    - condition=coevolving
     - seed=range(10)
     - budget=study
     - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=5000000,budget=study,condition.source_sweep=/work/main/results/study,condition=pre_evolved,robot=cheetah,seed=range(10)
+    override_dirname: budget.steps=5000000,budget=study,condition=coevolving,robot=chain7,seed=range(10)
     id: ???
     num: ???
     config_name: config
@@ -177,8 +176,8 @@ hydra:
       logger: none
       es: openai_es
       budget: study
-      condition: pre_evolved
-      robot: cheetah
+      condition: coevolving
+      robot: chain7
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: coevolve
@@ -190,35 +189,30 @@ hydra:
       hydra/output: default
   verbose: false
 robot:
-  name: cheetah
-  change_rate: 0.2
-  angle_range: null
-  limit_range: null
+  name: chain7
+  change_rate: 0.5
+  angle_range: 2.356194490192345
+  limit_range: 3.141592653589793
   start_lift: null
   power: 0.9
   motor_coefs:
-  - 120.0
-  - 90.0
-  - 60.0
-  - 140.0
-  - 60.0
-  - 30.0
-  min_height: 0.3
-  max_pitch: 1.0
-  fall_links:
-  - torso
-  - bthigh
-  - bshin
-  - fthigh
-  - fshin
-  limit_penalty: 0.1
-  floor_penalty: 0.0
-  energy_coef: 0.0
+  - 100.0
+  - 100.0
+  - 100.0
+  - 100.0
+  - 100.0
+  - 100.0
+  min_height: null
+  max_pitch: null
+  fall_links: []
+  limit_penalty: 0.0
+  floor_penalty: 0.1
+  energy_coef: 0.001
   options: null
 condition:
-  name: pre_evolved
+  name: coevolving
   source: null
-  source_sweep: /work/main/results/study
+  source_sweep: null
   options: null
 budget:
   name: study
