@@ -433,10 +433,25 @@ def test_scancelled_slurm_job_fails_the_sweep_instead_of_hanging(slurm, tmp_path
     assert prov(short)["status"] == "finished" and (short / "final.json").is_file()
 
 
-# a run of about a minute on the 2-core machines CI runs on; with USR2 25 s before the one-minute
-# limit (Slurm sends it up to 30 s earlier still), a submission computes for 5 to 35 s
-REQUEUED_RUN = ("robot=walker", "condition=fixed", "seed=0", "budget.steps=100000", "es.pairs=5",
-                "evaluation.workers=1")
+# the run the requeue test sends to Slurm, less its budget: sized on the machine at hand
+REQUEUED_RUN = ("robot=walker", "condition=fixed", "seed=0", "es.pairs=5", "evaluation.workers=1")
+# seconds of computing the requeued run needs: with USR2 25 s before the one-minute limit (Slurm
+# sends it up to 30 s earlier still), a submission computes for 5 to 35 s, so a minute's run
+# needs two submissions or more, and ends well within the test's 900 s
+REQUEUED_RUN_S = 60.0
+
+
+def _requeued_run_budget(tmp_path: Path) -> str:
+    """The budget override that makes REQUEUED_RUN last REQUEUED_RUN_S here: a fixed step count
+    finished within one submission on a fast machine (CI at cad08ad: 100,000 steps, no requeue),
+    so the test measures this machine's steps/s on a short run of the same config first."""
+    probe = tmp_path / "probe"
+    proc = coevolve(*REQUEUED_RUN, "budget.steps=20000", f"hydra.run.dir={probe}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with open(probe / "generations.csv", newline="") as f:
+        last = list(csv.DictReader(f))[-1]
+    steps_per_s = int(last["steps"]) / float(last["wall_time"])
+    return f"budget.steps={round(steps_per_s * REQUEUED_RUN_S, -3):.0f}"
 
 
 # how long a requeued job stays held before the test lets it start: released at once, Slurm
@@ -458,8 +473,8 @@ def _release_requeued(slurm, held_since: dict[str, float]) -> None:
                 del held_since[job_id]
 
 
-def _sweep_through_requeues(slurm, sweep_dir: Path, env: dict[str, str],
-                            log: Path) -> tuple[int, list[str]]:
+def _sweep_through_requeues(slurm, sweep_dir: Path, env: dict[str, str], log: Path,
+                            budget: str) -> tuple[int, list[str]]:
     """The one-job Slurm sweep of REQUEUED_RUN under a one-minute limit, watched to its end:
     its exit code, and what coevolve.status said of the run (each change once)."""
     run = sweep_dir / "walker" / "fixed" / "seed_0"
@@ -470,7 +485,7 @@ def _sweep_through_requeues(slurm, sweep_dir: Path, env: dict[str, str],
                                  "hydra.launcher.signal_delay_s=25",
                                  "hydra.launcher.max_num_timeout=30",
                                  "hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=1",
-                                 *REQUEUED_RUN, f"hydra.sweep.dir={sweep_dir}"],
+                                 *REQUEUED_RUN, budget, f"hydra.sweep.dir={sweep_dir}"],
                                 cwd=sweep_dir.parent, env=env, stdout=out,
                                 stderr=subprocess.STDOUT)
         held_since: dict[str, float] = {}
@@ -503,12 +518,13 @@ def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_
     reference = tmp_path / "reference"
     env = {**slurm.env(), "PYTHONPATH": cli_env()["PYTHONPATH"]}
     env.pop("HYDRA_FULL_ERROR", None)
-    alone = subprocess.Popen([sys.executable, "-m", "coevolve", *REQUEUED_RUN,
+    budget = _requeued_run_budget(tmp_path)
+    alone = subprocess.Popen([sys.executable, "-m", "coevolve", *REQUEUED_RUN, budget,
                               f"hydra.run.dir={reference}"], cwd=tmp_path, env=cli_env(),
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     sweep_dir, log = tmp_path / "multirun", tmp_path / "sweep.log"
     try:
-        rc, states = _sweep_through_requeues(slurm, sweep_dir, env, log)
+        rc, states = _sweep_through_requeues(slurm, sweep_dir, env, log, budget)
     finally:
         alone.wait(timeout=600)
     run = sweep_dir / "walker" / "fixed" / "seed_0"
@@ -517,8 +533,8 @@ def test_a_slurm_job_at_its_time_limit_is_requeued_and_ends_as_an_uninterrupted_
     assert alone.returncode == 0, alone.stderr.read()[-3000:]
     states.append(status.collect([sweep_dir])[0].state)
     p = prov(run)
-    stops = p["interruptions"]
-    assert stops, "the run finished within one submission: it is too short for this machine"
+    stops = p.get("interruptions", [])
+    assert stops, f"the run finished within one submission ({budget}): too short for this machine"
     assert all(s["signal"] == "SIGUSR2" and s["requeued"] for s in stops), stops
     assert p["status"] == "finished" and len(p["resumes"]) == len(stops)
     requeues = jobs(sweep_dir)["walker/fixed/seed_0"]["requeues"]
