@@ -139,14 +139,15 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - robot=chain7
-    - condition=coevolving
+    - condition=pre_evolved
+    - condition.source_sweep=/work/main/results/study
     - seed=range(10)
     - budget=study
     - budget.steps=5000000
   job:
     name: coevolve
     chdir: false
-    override_dirname: budget.steps=5000000,budget=study,condition=coevolving,robot=chain7,seed=range(10)
+    override_dirname: budget.steps=5000000,budget=study,condition.source_sweep=/work/main/results/study,condition=pre_evolved,robot=chain7,seed=range(10)
     id: ???
     num: ???
     config_name: config
@@ -176,7 +177,7 @@ hydra:
       logger: none
       es: openai_es
       budget: study
-      condition: coevolving
+      condition: pre_evolved
       robot: chain7
       hydra/env: default
       hydra/callbacks: null
@@ -210,9 +211,9 @@ robot:
   energy_coef: 0.001
   options: null
 condition:
-  name: coevolving
+  name: pre_evolved
   source: null
-  source_sweep: null
+  source_sweep: /work/main/results/study
   options: null
 budget:
   name: study

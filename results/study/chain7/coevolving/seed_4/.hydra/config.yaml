@@ -30,7 +30,7 @@ budget:
 seed: 4
 seeding: independent
 evaluation:
-  workers: ${coevolve_cores:}
+  workers: 1
   post_eval_episodes: 3
   final_episodes: 10
 es:
@@ -73,4 +73,4 @@ run:
 logger:
   name: none
   tracking_uri: null
-  experiment: coevolve-${budget.name}
+  experiment: coevolve-study

@@ -1,0 +1,5 @@
+- robot=chain7
+- condition=coevolving
+- seed=7
+- budget=study
+- budget.steps=5000000
