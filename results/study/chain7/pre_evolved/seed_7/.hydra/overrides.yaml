@@ -1,0 +1,6 @@
+- robot=chain7
+- condition=pre_evolved
+- condition.source_sweep=/work/main/results/study
+- seed=7
+- budget=study
+- budget.steps=5000000
