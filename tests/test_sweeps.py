@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from helpers import cli_env
 
-from coevolve import lock, provenance, status
+from coevolve import lock, provenance, rundir, status
 from coevolve.records import WALL_CLOCK_COLUMNS
 
 pytestmark = pytest.mark.slow
@@ -448,9 +448,8 @@ def _requeued_run_budget(tmp_path: Path) -> str:
     probe = tmp_path / "probe"
     proc = coevolve(*REQUEUED_RUN, "budget.steps=20000", f"hydra.run.dir={probe}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    with open(probe / "generations.csv", newline="") as f:
-        last = list(csv.DictReader(f))[-1]
-    steps_per_s = int(last["steps"]) / float(last["wall_time"])
+    last = rundir.read_generations(probe).iloc[-1]
+    steps_per_s = last["steps"] / last["wall_time"]
     return f"budget.steps={round(steps_per_s * REQUEUED_RUN_S, -3):.0f}"
 
 
